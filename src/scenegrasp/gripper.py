@@ -95,7 +95,9 @@ class PandaGripper:
         zeros = np.zeros_like(half_w)
         xs = np.concatenate([zeros, -half_w, half_w, -half_w, half_w], axis=-1)
         zs = np.broadcast_to(
-            np.array([0.0, self.finger_mount_z, self.finger_mount_z, self.fingertip_z, self.fingertip_z]),
+            np.array(
+                [0.0, self.finger_mount_z, self.finger_mount_z, self.fingertip_z, self.fingertip_z]
+            ),
             xs.shape,
         )
         return np.stack([xs, np.zeros_like(xs), zs], axis=-1)
@@ -106,7 +108,9 @@ class PandaGripper:
         return points[..., [0, 2, 1, 4, 3], :]
 
 
-def orthonormal_grasp_axes(approach: np.ndarray, baseline: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def orthonormal_grasp_axes(
+    approach: np.ndarray, baseline: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Gram-Schmidt: unit baseline ``b`` and the unit approach ``a`` made perpendicular to it.
 
     Shapes (*B, 3) in and out. Raises ValueError on zero or parallel inputs.

@@ -52,7 +52,9 @@ class GraspLabels:
         n = len(self.points)
         for name in ("normals", "approach", "baseline"):
             if getattr(self, name).shape != (n, 3):
-                raise ValueError(f"{name} must have shape ({n}, 3), got {getattr(self, name).shape}")
+                raise ValueError(
+                    f"{name} must have shape ({n}, 3), got {getattr(self, name).shape}"
+                )
         for name in ("success", "width", "width_bin", "free_angles"):
             if getattr(self, name).shape != (n,):
                 raise ValueError(f"{name} must have shape ({n},), got {getattr(self, name).shape}")

@@ -1,0 +1,340 @@
+"""Dense geometric grasp labelling of one object at many metric scales (REFERENCE sections 4, 7).
+
+For every sampled surface point ``p`` with outward normal ``n``:
+
+1. closing direction ``b = -n``; a ray from just inside ``p`` along ``b`` (embree) finds the
+   opposite contact ``q`` where it leaves the solid; the width is ``|q - p|``;
+2. antipodal test: the outward normal at ``q`` lies inside the friction cone around ``b``
+   (``n_q . b >= cos(atan(mu))``); the cone at ``p`` holds by construction;
+3. width test: ``width <= w_max - max_width_margin``;
+4. ``n_approaches`` approach directions ``a`` evenly spaced in the plane perpendicular to ``b``;
+   for each, the hand opened to ``min(width + open_margin, w_max)`` plus its straight approach path
+   (``approach_backoff`` back along ``-a``: the boxes' exact swept volume) is tested for collision
+   with the object and any other obstacles (:class:`~scenegrasp.grasps.collision.CollisionWorld`,
+   e.g. a table) through signed distance fields;
+5. ``gs = 1`` when some approach is free; ``a`` is the centre of the longest circular run of free
+   angles. Ties, and a fully free circle, go to the direction pointing most towards the object's
+   centroid.
+
+Steps 1-2 and the distance field are scale-invariant and done once per object in canonical units
+(:meth:`DenseGraspLabeller.prepare`); only steps 3-5 run per scale. That is why the labels depend
+on scale as the paper's Fig. 3 shows: a wide part is graspable on a small bottle and not on a
+large one.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from scenegrasp.geometry.sdf import SDFGrid
+from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
+from scenegrasp.grasps.labels import GraspLabels
+from scenegrasp.gripper import PandaGripper, grasp_pose
+from scenegrasp.objects.canonical import MeshError
+
+
+@dataclass(frozen=True)
+class LabellerConfig:
+    """Labeller settings (Hydra group ``labeller``). Lengths are metres unless noted."""
+
+    n_points: int = 2048  # surface points labelled per object-scale
+    n_approaches: int = 16  # approach angles tried around each baseline
+    friction: float = 0.5  # mu of the antipodal friction-cone test
+    open_margin: float = 0.02  # the hand opens to width + open_margin (capped at w_max)
+    max_width_margin: float = 0.005  # widths above w_max - this are rejected
+    approach_backoff: float = 0.05  # length of the straight approach path checked
+    clearance: float = 0.0  # extra clearance required between hand and obstacles
+    collision_tolerance: float = 0.001  # leaf radius of the adaptive box test
+    sdf_resolution: int = 96  # distance-field cells along the longest side
+    ray_offset: float = 1e-5  # ray origin offset inside the surface, x bbox diagonal
+
+    def __post_init__(self) -> None:
+        if self.n_points <= 0:
+            raise ValueError(f"labeller.n_points must be positive, got {self.n_points}")
+        if self.n_approaches < 1:
+            raise ValueError(f"labeller.n_approaches must be >= 1, got {self.n_approaches}")
+        if self.friction < 0:
+            raise ValueError(f"labeller.friction must be >= 0, got {self.friction}")
+        for name in ("open_margin", "max_width_margin", "approach_backoff", "clearance"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"labeller.{name} must be >= 0, got {getattr(self, name)}")
+        if self.collision_tolerance <= 0:
+            raise ValueError("labeller.collision_tolerance must be positive")
+
+
+@dataclass
+class PreparedObject:
+    """Scale-invariant work for one mesh: samples, opposite contacts, distance field.
+
+    Arrays are in the mesh's own units and frame; N = number of sampled points.
+    """
+
+    mesh: trimesh.Trimesh
+    sdf: SDFGrid
+    points: np.ndarray  # (N, 3)
+    normals: np.ndarray  # (N, 3) outward
+    has_contact: np.ndarray  # (N,) bool: the inward ray found an exit point
+    unit_width: np.ndarray  # (N,) |q - p| in mesh units (0 without contact)
+    antipodal: np.ndarray  # (N,) bool: friction-cone test at q passed
+    centroid: np.ndarray  # (3,)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class DenseGraspLabeller:
+    """Labels meshes with dense, scale-dependent parallel-jaw grasps.
+
+    ``labeller.label(mesh, scales, seed)`` returns one :class:`GraspLabels` per scale; the metric
+    object is ``scale * mesh`` (scaled about the mesh origin, which for canonical meshes is the
+    bounding-box centre).
+    """
+
+    def __init__(
+        self, config: LabellerConfig | None = None, gripper: PandaGripper | None = None
+    ) -> None:
+        self.config = config or LabellerConfig()
+        self.gripper = gripper or PandaGripper()
+
+    def prepare(self, mesh: trimesh.Trimesh, seed: int) -> PreparedObject:
+        """Sample points, cast the inward rays and build the distance field (once per mesh)."""
+        _check_mesh(mesh)
+        cfg = self.config
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        points, face_idx = trimesh.sample.sample_surface(mesh, cfg.n_points, seed=seed)
+        normals = mesh.face_normals[face_idx]
+        timings["sample"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        diag = float(np.linalg.norm(mesh.extents))
+        origins = points - cfg.ray_offset * diag * normals
+        tri, ray, loc = mesh.ray.intersects_id(
+            origins, -normals, multiple_hits=False, return_locations=True
+        )
+        has_contact = np.zeros(len(points), dtype=bool)
+        has_contact[ray] = True
+        unit_width = np.zeros(len(points))
+        unit_width[ray] = np.linalg.norm(loc - points[ray], axis=1)
+        cos_cone = np.cos(np.arctan(cfg.friction))
+        antipodal = np.zeros(len(points), dtype=bool)
+        # outward normal at the exit point q must point along b = -n_p, within the cone
+        antipodal[ray] = np.einsum("ij,ij->i", mesh.face_normals[tri], -normals[ray]) >= cos_cone
+        timings["rays"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        sdf = SDFGrid.from_mesh(mesh, resolution=cfg.sdf_resolution, seed=seed)
+        timings["sdf"] = time.perf_counter() - t0
+        return PreparedObject(
+            mesh=mesh,
+            sdf=sdf,
+            points=points,
+            normals=normals,
+            has_contact=has_contact,
+            unit_width=unit_width,
+            antipodal=antipodal & has_contact,
+            centroid=np.asarray(mesh.center_mass, dtype=np.float64),
+            seconds=timings,
+        )
+
+    def label_scale(
+        self,
+        prepared: PreparedObject,
+        scale: float,
+        obstacles: CollisionWorld | None = None,
+        meta: dict[str, Any] | None = None,
+    ) -> GraspLabels:
+        """Labels of the prepared object scaled by ``scale``.
+
+        Args:
+            prepared: output of :meth:`prepare`.
+            scale: metric size factor (> 0); the object is ``scale * mesh``.
+            obstacles: other geometry in the scaled object's frame (table, other objects).
+            meta: extra JSON-serialisable entries for the label file.
+        """
+        if not np.isfinite(scale) or scale <= 0:
+            raise ValueError(f"scale must be a positive number of metres, got {scale}")
+        cfg, grip = self.config, self.gripper
+        n = len(prepared.points)
+        width = prepared.unit_width * scale
+        candidate = (
+            prepared.antipodal & (width > 0) & (width <= grip.max_width - cfg.max_width_margin)
+        )
+        free = np.zeros((n, cfg.n_approaches), dtype=bool)
+        baseline = -prepared.normals
+        e1, e2 = _perpendicular_basis(baseline)
+        angles = 2.0 * np.pi * np.arange(cfg.n_approaches) / cfg.n_approaches
+
+        idx = np.nonzero(candidate)[0]
+        if len(idx):
+            grid = prepared.sdf.scaled(scale)
+            world = CollisionWorld().add_grid(grid)
+            if obstacles is not None:
+                world.grids.extend(obstacles.grids)
+                world.planes.extend(obstacles.planes)
+            k = cfg.n_approaches
+            approach = (
+                np.cos(angles)[None, :, None] * e1[idx, None, :]
+                + np.sin(angles)[None, :, None] * e2[idx, None, :]
+            ).reshape(-1, 3)
+            contact = np.repeat(prepared.points[idx] * scale, k, axis=0)
+            w = np.repeat(width[idx], k)
+            poses = grasp_pose(contact, approach, np.repeat(baseline[idx], k, axis=0), w)
+            boxes = grip.collision_boxes(
+                np.minimum(w + cfg.open_margin, grip.max_width), backoff=cfg.approach_backoff
+            )
+            hit = boxes_collide(
+                world,
+                poses,
+                boxes,
+                margin=cfg.clearance + world.error_bound,
+                min_radius=cfg.collision_tolerance,
+            )
+            free[idx] = ~hit.reshape(len(idx), k)
+
+        success = free.any(axis=1)
+        theta = _best_angles(free, angles, e1, e2, baseline, prepared.points, prepared.centroid)
+        approach_out = np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2
+        approach_out[~success] = 0.0
+        in_range = prepared.has_contact & (width <= grip.max_width)
+        width_bin = np.where(in_range, grip.width_to_bin(width), -1)
+        return GraspLabels(
+            points=prepared.points,
+            normals=prepared.normals,
+            success=success,
+            approach=approach_out,
+            baseline=baseline,
+            width=np.where(prepared.has_contact, width, 0.0),
+            width_bin=width_bin,
+            free_angles=free.sum(axis=1),
+            scale=float(scale),
+            meta={"labeller": asdict(cfg), **(meta or {})},
+        )
+
+    def label(
+        self,
+        mesh: trimesh.Trimesh,
+        scales: Sequence[float],
+        seed: int = 0,
+        meta: dict[str, Any] | None = None,
+        obstacles: CollisionWorld | None = None,
+    ) -> list[GraspLabels]:
+        """Label ``mesh`` at each metric scale; one :class:`GraspLabels` per scale, in order."""
+        scales = [float(s) for s in scales]
+        bad = [s for s in scales if not np.isfinite(s) or s <= 0]
+        if bad:
+            raise ValueError(f"scales must be positive numbers of metres, got {bad}")
+        prepared = self.prepare(mesh, seed)
+        return [self.label_scale(prepared, s, obstacles, meta) for s in scales]
+
+
+def _check_mesh(mesh: trimesh.Trimesh) -> None:
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise TypeError(f"expected a trimesh.Trimesh, got {type(mesh).__name__}")
+    if len(mesh.faces) == 0:
+        raise MeshError("cannot label an empty mesh")
+    if not mesh.is_watertight:
+        raise MeshError(
+            "cannot label a mesh that is not watertight (inside/outside is undefined); "
+            "repair it first with scenegrasp.objects.canonical.repair_mesh"
+        )
+    if not mesh.volume > 0:
+        raise MeshError(f"mesh has non-positive volume {mesh.volume:g}: inverted or degenerate")
+
+
+def _perpendicular_basis(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal (e1, e2), each (N, 3), spanning the plane perpendicular to unit vectors b."""
+    helper = np.zeros_like(b)
+    helper[np.arange(len(b)), np.argmin(np.abs(b), axis=1)] = 1.0
+    e1 = np.cross(b, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(b, e1)
+
+
+def _best_angles(
+    free: np.ndarray,
+    angles: np.ndarray,
+    e1: np.ndarray,
+    e2: np.ndarray,
+    baseline: np.ndarray,
+    points: np.ndarray,
+    centroid: np.ndarray,
+) -> np.ndarray:
+    """(N,) approach angle per point: the centre of the longest circular run of free angles.
+
+    Ties (several runs of the longest length, or a fully free circle) go to the direction that
+    points most towards the object's centroid, a choice that does not depend on the frame.
+    """
+    n, k = free.shape
+    step = 2.0 * np.pi / k
+    doubled = np.concatenate([free, free], axis=1)
+    run = np.zeros((n, 2 * k), dtype=np.int64)
+    run[:, 0] = doubled[:, 0]
+    for j in range(1, 2 * k):
+        run[:, j] = np.where(doubled[:, j], np.minimum(run[:, j - 1] + 1, k), 0)
+    length = run.max(axis=1)
+    ends = np.arange(2 * k)[None, :]
+    centre = angles[0] + (ends - (length[:, None] - 1) / 2.0) * step  # (N, 2K)
+    to_centre = centroid - points
+    to_centre -= np.sum(to_centre * baseline, axis=1, keepdims=True) * baseline
+    target = np.arctan2(np.sum(to_centre * e2, axis=1), np.sum(to_centre * e1, axis=1))
+    full = length == k
+    score = np.where(run == length[:, None], np.cos(centre - target[:, None]), -np.inf)
+    theta = centre[np.arange(n), np.argmax(score, axis=1)]
+    theta[full] = target[full]
+    return np.mod(theta, 2.0 * np.pi)
+
+
+def benchmark_labeller(
+    mesh: trimesh.Trimesh,
+    scale: float,
+    config: LabellerConfig | None = None,
+    repeats: int = 5,
+    pin_one_core: bool = True,
+) -> dict[str, Any]:
+    """Time the labeller on one mesh at one scale; medians over ``repeats`` runs.
+
+    Returns seconds for the per-object preparation (sampling, rays, distance field), the
+    per-scale labelling, and a cold object-scale (both); plus the graspable fraction. With
+    ``pin_one_core`` the process is restricted to one CPU while timing (Linux only).
+    """
+    if repeats < 1:
+        raise ValueError("repeats must be >= 1")
+    labeller = DenseGraspLabeller(config)
+    restore = None
+    if pin_one_core and hasattr(os, "sched_setaffinity"):
+        restore = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {min(restore)})
+    try:
+        prep_t, label_t, parts = [], [], []
+        result = None
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            prepared = labeller.prepare(mesh, seed=r)
+            t1 = time.perf_counter()
+            result = labeller.label_scale(prepared, scale)
+            t2 = time.perf_counter()
+            prep_t.append(t1 - t0)
+            label_t.append(t2 - t1)
+            parts.append(prepared.seconds)
+    finally:
+        if restore is not None:
+            os.sched_setaffinity(0, restore)
+    assert result is not None
+    return {
+        "prepare_s": float(np.median(prep_t)),
+        "label_scale_s": float(np.median(label_t)),
+        "cold_object_scale_s": float(np.median(np.add(prep_t, label_t))),
+        "sdf_s": float(np.median([p["sdf"] for p in parts])),
+        "rays_s": float(np.median([p["rays"] for p in parts])),
+        "graspable_fraction": result.graspable_fraction,
+        "n_points": labeller.config.n_points,
+        "n_approaches": labeller.config.n_approaches,
+        "repeats": repeats,
+        "scale": float(scale),
+    }

@@ -1,0 +1,213 @@
+import itertools
+
+import fcl
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from scenegrasp.grasps.collision import CollisionWorld
+from scenegrasp.grasps.labeller import DenseGraspLabeller, LabellerConfig
+from scenegrasp.gripper import PandaGripper, grasp_pose
+from scenegrasp.objects.canonical import MeshError
+
+GRIPPER = PandaGripper()
+CFG = LabellerConfig(n_points=768, n_approaches=12)
+
+
+@pytest.fixture(scope="module")
+def labeller():
+    return DenseGraspLabeller(CFG)
+
+
+def _side(labels, axis=2, tol=0.1):
+    """Points whose normal is perpendicular to ``axis`` (side wall of a cylinder along it)."""
+    return np.abs(labels.normals[:, axis]) < tol
+
+
+def test_cylinder_side_width_is_diameter(labeller):
+    r = 0.021
+    cyl = trimesh.creation.cylinder(radius=r, height=0.15, sections=96)
+    lab = labeller.label(cyl, [1.0], seed=0)[0]
+    side = _side(lab)
+    assert side.sum() > 300
+    # a 96-gon's width across flats vs across corners differs by < 0.06 %
+    np.testing.assert_allclose(lab.width[side], 2 * r, rtol=2e-3)
+    assert lab.success[side].mean() > 0.97
+    # caps: 15 cm across, more than the 8 cm opening
+    assert not lab.success[~side].any()
+    np.testing.assert_allclose(lab.width[~side], 0.15, rtol=1e-3)
+    assert np.all(lab.width_bin[side] == GRIPPER.width_to_bin(2 * r))
+    # baseline = -normal, approach perpendicular to it and unit length where graspable
+    np.testing.assert_allclose(lab.baseline, -lab.normals, atol=1e-6)
+    ok = lab.success
+    np.testing.assert_allclose(np.linalg.norm(lab.approach[ok], axis=1), 1.0, atol=1e-6)
+    assert np.abs(np.sum(lab.approach[ok] * lab.baseline[ok], axis=1)).max() < 1e-6
+
+
+def test_cylinder_wider_than_gripper_is_not_graspable_across(labeller):
+    cyl = trimesh.creation.cylinder(radius=0.045, height=0.06, sections=96)  # 9 cm > w_max
+    lab = labeller.label(cyl, [1.0], seed=0)[0]
+    side = _side(lab)
+    np.testing.assert_allclose(lab.width[side], 0.09, rtol=2e-3)
+    assert not lab.success[side].any()
+    assert np.all(lab.width_bin[side] == -1)
+    # but across the 6 cm height (the caps) it is
+    assert lab.success[~side].mean() > 0.9
+
+
+def test_box_widths_equal_its_dimensions(labeller):
+    dims = np.array([0.03, 0.05, 0.2])
+    lab = labeller.label(trimesh.creation.box(dims), [1.0], seed=1)[0]
+    axis = np.argmax(np.abs(lab.normals), axis=1)
+    for k in range(3):
+        np.testing.assert_allclose(lab.width[axis == k], dims[k], atol=1e-6)
+    assert lab.success[axis == 0].mean() > 0.95
+    assert lab.success[axis == 1].mean() > 0.95
+    assert not lab.success[axis == 2].any()
+
+
+def test_grasp_blocked_by_palm_or_fingers_is_negative(labeller):
+    # A 2 cm thick plate, 30 x 30 cm: thin enough to grasp across, but from the middle of a face
+    # the fingers would have to reach 15 cm in from the rim: the hand hits the plate.
+    plate = trimesh.creation.box((0.3, 0.02, 0.3))
+    lab = labeller.label(plate, [1.0], seed=2)[0]
+    face = np.abs(lab.normals[:, 1]) > 0.9
+    centre = face & (np.abs(lab.points[:, 0]) < 0.08) & (np.abs(lab.points[:, 2]) < 0.08)
+    assert centre.sum() > 20
+    np.testing.assert_allclose(lab.width[face], 0.02, atol=1e-6)  # the contact test passes...
+    assert not lab.success[centre].any()  # ...and the collision test rejects them
+    # close to the rim the fingers fit over the edge (the pad centre is 1 cm from the fingertip)
+    rim = face & (np.abs(lab.points[:, 0]) > 0.146)
+    assert lab.success[rim].mean() > 0.9
+    # and the only free approaches there come from outside the plate
+    outward = np.sign(lab.points[rim, 0])
+    assert np.all(-lab.approach[rim & lab.success, 0] * outward[lab.success[rim]] > 0.5)
+
+
+def test_positive_grasps_are_collision_free_in_fcl(labeller):
+    """Independent check: FCL, exact mesh-box tests, agrees the labelled positives are free."""
+    mug = trimesh.boolean.union(
+        [
+            trimesh.boolean.difference(
+                [
+                    trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64),
+                    trimesh.creation.cylinder(
+                        radius=0.034, height=0.1, sections=64
+                    ).apply_translation((0, 0, 0.01)),
+                ],
+                engine="manifold",
+            ),
+            trimesh.creation.torus(0.025, 0.006)
+            .apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+            .apply_translation((0.062, 0, 0)),
+        ],
+        engine="manifold",
+    )
+    lab = labeller.label(mug, [1.0], seed=3)[0]
+    assert 0.05 < lab.graspable_fraction < 0.95
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(mug.vertices), len(mug.faces))
+    bvh.addSubModel(mug.vertices, mug.faces)
+    bvh.endModel()
+    obj = fcl.CollisionObject(bvh, fcl.Transform())
+    pos = np.nonzero(lab.success)[0][:120]
+    poses = grasp_pose(lab.points[pos], lab.approach[pos], lab.baseline[pos], lab.width[pos])
+    opening = np.minimum(lab.width[pos] + CFG.open_margin, GRIPPER.max_width)
+    boxes = GRIPPER.collision_boxes(opening)
+    for pose, bx in zip(poses, boxes, strict=True):
+        for centre, half in bx:
+            o = fcl.CollisionObject(
+                fcl.Box(*(2 * half)),
+                fcl.Transform(pose[:3, :3], pose[:3, :3] @ centre + pose[:3, 3]),
+            )
+            assert not fcl.collide(obj, o, fcl.CollisionRequest(), fcl.CollisionResult())
+
+
+def test_labels_are_equivariant_under_rigid_transform(labeller):
+    box = trimesh.creation.box((0.04, 0.06, 0.12))
+    cyl = trimesh.creation.cylinder(radius=0.025, height=0.1, sections=64)
+    cyl.apply_translation((0.01, 0.005, 0.11))  # off-centre: fewer exact ties between runs
+    mesh = trimesh.boolean.union([box, cyl], engine="manifold")
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("zyx", [33, -71, 12], degrees=True).as_matrix()
+    pose[:3, 3] = [0.3, -0.2, 0.05]
+    moved = mesh.copy().apply_transform(pose)
+    a = labeller.label(mesh, [1.0], seed=4)[0]
+    b = labeller.label(moved, [1.0], seed=4)[0]
+    rot = pose[:3, :3]
+    np.testing.assert_allclose(b.points, a.points @ rot.T + pose[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(b.normals, a.normals @ rot.T, atol=1e-9)
+    np.testing.assert_allclose(b.width, a.width, atol=1e-9)
+    # collision tests run on grids aligned with each frame and the approach angles are sampled
+    # from a frame-dependent start: allow a few boundary cases and near-ties to differ
+    assert np.mean(a.success == b.success) > 0.97
+    assert np.mean(np.abs(a.free_angles - b.free_angles) <= 1) > 0.9
+    both = a.success & b.success
+    cos = np.sum(b.approach[both] * (a.approach[both] @ rot.T), axis=1)
+    step = 2 * np.pi / CFG.n_approaches
+    assert np.mean(cos > np.cos(step + 1e-6)) > 0.9
+
+
+def test_graspable_fraction_of_a_bottle_falls_with_scale(labeller):
+    # canonical bottle: wide body, shoulder, narrow neck (unit bbox diagonal, y up)
+    profile = np.array(
+        [
+            [0, -0.38],
+            [0.14, -0.38],
+            [0.15, -0.36],
+            [0.15, 0.08],
+            [0.06, 0.22],
+            [0.05, 0.38],
+            [0, 0.38],
+        ]
+    )
+    bottle = trimesh.creation.revolve(profile[:, [0, 1]], sections=64)
+    bottle.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))  # z -> y
+    bottle.apply_scale(1.0 / np.linalg.norm(bottle.extents))
+    prepared = labeller.prepare(bottle, seed=5)
+    scales = [0.1, 0.15, 0.2, 0.3, 0.45, 0.6]
+    fractions = [labeller.label_scale(prepared, s).graspable_fraction for s in scales]
+    assert all(f1 >= f2 for f1, f2 in itertools.pairwise(fractions)), fractions
+    assert fractions[0] > 0.6 and fractions[-1] < 0.15, fractions
+    # at a large scale only the neck remains graspable, the body is too wide
+    big = labeller.label_scale(prepared, 0.5)
+    body = _side(big, axis=1) & (np.abs(big.points[:, 1]) < 0.05)
+    neck = _side(big, axis=1) & (big.points[:, 1] > 0.26)
+    assert not big.success[body].any() and big.success[neck].mean() > 0.5
+
+
+def test_table_obstacle_blocks_approaches_from_below(labeller):
+    cyl = trimesh.creation.cylinder(radius=0.02, height=0.1, sections=64)
+    table = CollisionWorld().add_plane([0, 0, 1], -0.05)  # the cylinder stands on z = -0.05
+    free = labeller.label(cyl, [1.0], seed=6)[0]
+    on_table = labeller.label(cyl, [1.0], seed=6, obstacles=table)[0]
+    assert on_table.free_angles.sum() < free.free_angles.sum()
+    ok = on_table.success
+    # no approach that would push the hand through the table
+    assert np.all(on_table.approach[ok, 2] < 0.5)
+
+
+def test_bad_inputs(labeller):
+    cyl = trimesh.creation.cylinder(radius=0.02, height=0.1)
+    with pytest.raises(ValueError, match="positive"):
+        labeller.label(cyl, [0.2, 0.0])
+    with pytest.raises(ValueError, match="positive"):
+        labeller.label(cyl, [-1.0])
+    open_mesh = cyl.copy()
+    open_mesh.update_faces(np.arange(len(cyl.faces) - 2))
+    with pytest.raises(MeshError, match="watertight"):
+        labeller.label(open_mesh, [1.0])
+    with pytest.raises(ValueError, match="n_points"):
+        LabellerConfig(n_points=0)
+    with pytest.raises(TypeError, match="Trimesh"):
+        labeller.label("mesh.obj", [1.0])
+
+
+def test_deterministic_given_seed(labeller):
+    cyl = trimesh.creation.cylinder(radius=0.02, height=0.1)
+    a = labeller.label(cyl, [1.0], seed=7)[0]
+    b = labeller.label(cyl, [1.0], seed=7)[0]
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.success, b.success)
+    np.testing.assert_array_equal(a.approach, b.approach)
