@@ -1,0 +1,12 @@
+# The dense grasp labeller: scenegrasp.grasps.labeller.LabellerConfig(**cfg.labeller).
+# Lengths in metres (the object at its metric scale) unless noted; REFERENCE section 7.
+n_points: 2048              # surface points labelled per object and scale (REFERENCE 4: N = 2048)
+n_approaches: 16            # approach directions tried per point, perpendicular to the baseline
+friction: 0.5               # friction coefficient mu of the antipodal (friction-cone) test
+open_margin: 0.02           # the hand opens to width + this for the collision check (<= w_max)
+max_width_margin: 0.005     # widths above w_max - this are rejected
+approach_backoff: 0.05      # length of the straight approach path checked along -a
+clearance: 0.0              # extra clearance required between hand and obstacles
+collision_tolerance: 0.001  # leaf radius of the adaptive box collision test
+sdf_resolution: 96          # distance-field cells along the longest side
+ray_offset: 1.0e-05         # ray origin offset inside the surface, x bbox diagonal

@@ -1,0 +1,377 @@
+"""The ``scenegrasp`` command: ``scenegrasp <group> <name> [--json PATH] [Hydra overrides...]``.
+
+Every command is a row of :data:`COMMANDS`: ``(group, name)`` -> a primary config in ``conf/``
+and a task function ``run(cfg: DictConfig)``, named as ``"module:function"`` so that it is only
+imported when that command runs. Adding a command (``scenegrasp train shapegrasp``) is one row.
+
+Each command runs through ``hydra.main`` with the rest of the command line, so everything Hydra
+offers works the same for every command: ``key=value`` / ``group=option`` / ``+new=value``
+overrides, ``-m`` sweeps, ``--cfg job`` (print the config, run nothing), ``--help`` (config
+groups and defaults), ``hydra/launcher=...``. Every job writes, into its run folder (see
+``conf/hydra/default.yaml``), Hydra's ``.hydra/``, a log and ``config.yaml``: the resolved
+config. Commands with ``bench=True`` return :class:`~scenegrasp.utils.bench.BenchRecord` lists:
+the table is printed, ``bench.json`` written to the run folder and ``--json PATH`` (a flag of
+this CLI, not a Hydra override) collects the records of all jobs into one file.
+
+Exit status: 0 on success; 1 when a task fails (a :class:`~scenegrasp.config.ScenegraspError`
+is printed as one message, other exceptions with Hydra's shortened traceback) or a config does
+not compose (Hydra's message names the key); 2 for an unknown command or bad CLI flags; 130 on
+Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import logging
+import os
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+import scenegrasp
+from scenegrasp.config import HYDRA_VERSION_BASE, ScenegraspError, config_dir
+
+log = logging.getLogger("scenegrasp")
+
+PROG = "scenegrasp"
+ROOT_ENV = "SCENEGRASP_ROOT"
+
+
+@dataclass(frozen=True)
+class Command:
+    """One CLI command.
+
+    Attributes:
+        group: first word (``generate``, ``bench``, later ``train``, ``eval``, ...).
+        name: second word, or ``None`` for a group that is a single command
+            (``scenegrasp predict key=value``); a group is either one unnamed or several named.
+        config: the primary config, ``conf/<config>.yaml``.
+        task: ``"package.module:function"``, a function ``(cfg: DictConfig) -> Any``.
+        help: one line for the command listing.
+        bench: the task returns a list of ``BenchRecord`` (table, ``bench.json``, ``--json``).
+    """
+
+    group: str
+    name: str | None
+    config: str
+    task: str
+    help: str
+    bench: bool = False
+
+    @property
+    def words(self) -> str:
+        return f"{self.group} {self.name}" if self.name else self.group
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command("generate", "objects", "generate_objects",
+            "scenegrasp.objects.dataset_gen:generate_object_set",
+            "procedural objects of the six NOCS categories with dense grasp labels"),
+    Command("bench", "labeller", "bench_labeller", "scenegrasp.grasps.tasks:run_bench_labeller",
+            "time the dense grasp labeller on one object per category", bench=True),
+    Command("check", "labels", "check_labels", "scenegrasp.grasps.tasks:run_check_labels",
+            "physics check (pybullet) of an object set's grasp labels, per category"),
+)  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Usage
+# --------------------------------------------------------------------------------------------
+
+
+def _groups() -> dict[str, list[Command]]:
+    groups: dict[str, list[Command]] = {}
+    for cmd in COMMANDS:
+        groups.setdefault(cmd.group, []).append(cmd)
+    return groups
+
+
+def _check_registry() -> None:
+    seen = set()
+    for group, cmds in _groups().items():
+        if any(c.name is None for c in cmds) and len(cmds) > 1:
+            raise RuntimeError(f"command group {group!r} mixes an unnamed command with named ones")
+        for c in cmds:
+            if (c.group, c.name) in seen:
+                raise RuntimeError(f"command {c.words!r} is registered twice")
+            seen.add((c.group, c.name))
+
+
+def _listing(cmds: Sequence[Command]) -> str:
+    width = max(len(c.words) for c in cmds)
+    return "\n".join(f"  {c.words:<{width}}  {c.help}" for c in cmds)
+
+
+def usage() -> str:
+    """The top-level help text: every command, the override syntax and where configs live."""
+    try:
+        where = str(config_dir())
+    except ScenegraspError as exc:
+        where = f"(not found: {exc})"
+    return f"""usage: {PROG} <group> <name> [--json PATH] [key=value ...] [group=option ...]
+       [-m/--multirun] [--cfg job] [--help]
+
+commands:
+{_listing(COMMANDS)}
+
+options after a command:
+  key=value, group=option   Hydra overrides, e.g. objects=tiny workers=2 objects.instances.train=4
+  -m, --multirun            sweep: labeller.n_points=512,2048 runs one job per value
+  --cfg job [--resolve]     print the composed config and run nothing
+  --help / --hydra-help     the command's config groups and defaults / Hydra's own options
+  --json PATH               bench commands: also write the records as JSON to PATH
+
+Runs write to outputs/<task>/runs/<time>/ (.hydra/, a log, config.yaml resolved).
+configs: {where}
+version: {scenegrasp.__version__}"""
+
+
+def group_usage(group: str) -> str:
+    """Help for one group: its commands."""
+    cmds = _groups()[group]
+    return (
+        f"usage: {PROG} {group} <name> [--json PATH] [overrides ...]\n\n"
+        f"{group} commands:\n{_listing(cmds)}\n\n"
+        f"'{PROG} {group} <name> --help' shows a command's config; '{PROG} --help' all commands."
+    )
+
+
+def _unknown(word: str, valid: Sequence[str], what: str, help_text: str) -> int:
+    close = difflib.get_close_matches(word, valid, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    print(f"{PROG}: unknown {what} {word!r}{hint}\n\n{help_text}", file=sys.stderr)
+    return 2
+
+
+# --------------------------------------------------------------------------------------------
+# Running a command through Hydra
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _RunState:
+    """What the jobs of one invocation report back to :func:`main` (in-process launchers)."""
+
+    jobs: int = 0
+    errors: list[str] = field(default_factory=list)
+    records: list[Any] = field(default_factory=list)
+    results: list[Any] = field(default_factory=list)
+
+
+def _load_task(spec: str) -> Callable[[DictConfig], Any]:
+    module_name, _, attr = spec.partition(":")
+    module = importlib.import_module(module_name)
+    return getattr(module, attr)
+
+
+def _job(cmd: Command, task: Callable[[DictConfig], Any], cfg: DictConfig, state: _RunState) -> Any:
+    """The body of one Hydra job: resolved config, the task, bench outputs."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    from scenegrasp.utils.bench import BenchRecord, print_table, write_json
+    from scenegrasp.utils.io import write_resolved_config
+
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    state.jobs += 1
+    write_resolved_config(cfg, run_dir / "config.yaml")
+    try:
+        result = task(cfg)
+    except ScenegraspError as exc:
+        log.error("%s failed: %s", cmd.words, exc)
+        state.errors.append(str(exc))
+        return None
+    state.results.append(result)
+    if cmd.bench:
+        records = list(result)
+        if not all(isinstance(r, BenchRecord) for r in records):
+            raise TypeError(f"{cmd.task} must return a list of BenchRecord")
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            for r in records:
+                r.settings.setdefault("job_num", int(hydra_cfg.job.num))
+                r.settings.setdefault("overrides", " ".join(hydra_cfg.overrides.task))
+        print_table(records)
+        write_json(records, run_dir / "bench.json")
+        log.info("benchmark records written to %s", run_dir / "bench.json")
+        state.records.extend(records)
+    return result
+
+
+def _split_cli_flags(cmd: Command, args: list[str]) -> tuple[Path | None, list[str]] | str:
+    """Take our own flags (``--json PATH``) out of ``args``; an error message on misuse."""
+    json_path: Path | None = None
+    rest: list[str] = []
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        if arg == "--json" or arg.startswith("--json="):
+            if not cmd.bench:
+                return f"--json is only for bench commands, not '{cmd.words}'"
+            if arg == "--json":
+                if i + 1 >= len(args) or args[i + 1].startswith("-"):
+                    return "--json needs a file path: --json PATH"
+                value = args[i + 1]
+                i += 1
+            else:
+                value = arg.split("=", 1)[1]
+            if not value:
+                return "--json needs a file path: --json PATH"
+            json_path = Path(value)
+        else:
+            rest.append(arg)
+        i += 1
+    return json_path, rest
+
+
+# Hydra's flags that take a value (the next word), and --info's optional one.
+_HYDRA_VALUE_FLAGS = frozenset(
+    {"--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn",
+     "--config-dir", "-cd", "--experimental-rerun"}
+)  # fmt: skip
+_HYDRA_INFO_FLAGS = frozenset({"--info", "-i"})
+_HYDRA_INFO_CHOICES = frozenset(
+    {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
+)
+
+
+def order_hydra_args(args: Sequence[str]) -> list[str]:
+    """Flags (with their values) first, then overrides, each in the order given.
+
+    Hydra parses with argparse, which stops taking overrides once a flag came between them
+    (``objects=tiny -m seed=0,1`` fails); moving the flags first makes any order work.
+    """
+    flags: list[str] = []
+    overrides: list[str] = []
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        if arg.startswith("-"):
+            flags.append(arg)
+            name = arg.split("=", 1)[0]
+            takes_value = "=" not in arg and name in _HYDRA_VALUE_FLAGS
+            optional = "=" not in arg and name in _HYDRA_INFO_FLAGS
+            if i + 1 < len(args) and (
+                takes_value or (optional and args[i + 1] in _HYDRA_INFO_CHOICES)
+            ):
+                flags.append(args[i + 1])
+                i += 1
+        else:
+            overrides.append(arg)
+        i += 1
+    return [*flags, *overrides]
+
+
+def run_command(cmd: Command, hydra_args: Sequence[str], json_path: Path | None = None) -> int:
+    """Run ``cmd`` through ``hydra.main`` with ``hydra_args``; returns the exit status."""
+    import hydra
+    from hydra.core.global_hydra import GlobalHydra
+
+    try:
+        conf = config_dir()
+    except ScenegraspError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 1
+    if not (conf / f"{cmd.config}.yaml").is_file():
+        print(f"{PROG}: config {cmd.config}.yaml not found in {conf}", file=sys.stderr)
+        return 1
+    try:
+        task = _load_task(cmd.task)
+    except (ImportError, AttributeError) as exc:
+        print(f"{PROG} {cmd.words}: cannot load its task {cmd.task}: {exc}", file=sys.stderr)
+        return 1
+    state = _RunState()
+
+    @hydra.main(config_path=str(conf), config_name=cmd.config, version_base=HYDRA_VERSION_BASE)
+    def entry(cfg: DictConfig) -> Any:
+        return _job(cmd, task, cfg, state)
+
+    if "--help" in hydra_args or "-h" in hydra_args:
+        print(f"{PROG} {cmd.words}: {cmd.help}\n")
+    if GlobalHydra.instance().is_initialized():  # e.g. after hydra.compose in a notebook
+        GlobalHydra.instance().clear()
+    saved_argv = sys.argv
+    saved_root = os.environ.get(ROOT_ENV)
+    sys.argv = [f"{PROG} {cmd.words}", *order_hydra_args(hydra_args)]
+    if not saved_root:  # conf/paths: data/ and outputs/ under the folder we run from
+        os.environ[ROOT_ENV] = os.getcwd()
+    code = 0
+    try:
+        entry()
+    except SystemExit as exc:  # Hydra exits 1 on config errors (after printing them), 0 on --help
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        sys.argv = saved_argv
+        if not saved_root:
+            os.environ.pop(ROOT_ENV, None)
+        sys.stdout.flush()
+    if code:
+        return code
+    if state.errors:
+        return 1
+    if json_path is not None:
+        if state.records:
+            from scenegrasp.utils.bench import write_json
+
+            write_json(state.records, json_path)
+            print(f"{PROG}: wrote {len(state.records)} records to {json_path}", file=sys.stderr)
+        elif state.jobs:
+            print(
+                f"{PROG}: no records came back to this process (an out-of-process launcher?); "
+                "each job's bench.json is in its run folder",
+                file=sys.stderr,
+            )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``scenegrasp`` console script; returns the exit status."""
+    _check_registry()
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args:
+        print(usage(), file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    if args[0] in ("-V", "--version"):
+        print(f"{PROG} {scenegrasp.__version__}")
+        return 0
+    groups = _groups()
+    group, rest = args[0], args[1:]
+    if group not in groups:
+        if group.startswith("-") or "=" in group:
+            print(f"{PROG}: a command comes first, got {group!r}\n\n{usage()}", file=sys.stderr)
+            return 2
+        return _unknown(group, list(groups), "command", usage())
+    cmds = groups[group]
+    if cmds[0].name is None:
+        cmd = cmds[0]
+    else:
+        if not rest or rest[0] in ("-h", "--help"):
+            print(group_usage(group), file=sys.stdout if rest else sys.stderr)
+            return 0 if rest else 2
+        names = [c.name for c in cmds if c.name]
+        if rest[0] not in names:
+            return _unknown(rest[0], names, f"'{group}' command", group_usage(group))
+        cmd = next(c for c in cmds if c.name == rest[0])
+        rest = rest[1:]
+    split = _split_cli_flags(cmd, rest)
+    if isinstance(split, str):
+        print(f"{PROG} {cmd.words}: {split}", file=sys.stderr)
+        return 2
+    json_path, hydra_args = split
+    try:
+        return run_command(cmd, hydra_args, json_path)
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
