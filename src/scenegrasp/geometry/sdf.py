@@ -92,7 +92,7 @@ class SDFGrid:
         cls,
         mesh: trimesh.Trimesh,
         resolution: int = 96,
-        samples_per_cell_area: float = 6.0,
+        samples_per_cell_area: float = 4.0,
         seed: int = 0,
     ) -> SDFGrid:
         """Build the field of a watertight mesh.
@@ -129,8 +129,14 @@ class SDFGrid:
         band_idx = np.nonzero(band)
         band_pts = np.stack([grid_axes[i][band_idx[i]] for i in range(3)], axis=1)
         tree = cKDTree(samples)
-        dists, nearest = tree.query(band_pts, k=_SIGN_VOTES)
+        # The bound only prunes the search: band nodes have samples well within it.
+        dists, nearest = tree.query(
+            band_pts, k=_SIGN_VOTES, distance_upper_bound=(_BAND_CELLS + 2.0) * spacing
+        )
+        found = nearest < len(samples)
+        nearest = np.where(found, nearest, 0)
         plane = np.einsum("nkj,nkj->nk", band_pts[:, None, :] - samples[nearest], normals[nearest])
+        plane = np.where(found, plane, 0.0)
         # Sign by a vote of the nearest samples' planes: one sample alone gets it wrong next to
         # reflex edges, where the nearest sample can lie on a face whose plane misses the point.
         sign = np.where(plane.sum(axis=1) < 0.0, -1.0, 1.0)
@@ -138,7 +144,7 @@ class SDFGrid:
         # radius is a lower bound everywhere; the larger of the two keeps both properties.
         sample_radius = 2.0 * np.sqrt(mesh.area / n_samples)
         magnitude = np.maximum(np.abs(plane[:, 0]), dists[:, 0] - sample_radius)
-        band_vals = sign * magnitude
+        band_vals = np.where(found[:, 0], sign * magnitude, np.nan)
 
         # Flood fill: the band-free region touching the grid boundary is outside.
         labels, _ = ndimage.label(~band)
@@ -156,5 +162,5 @@ class SDFGrid:
         # diagonal off the surface; shifting by that keeps the far field a lower bound.
         slack = 0.5 * np.sqrt(3.0) * spacing
         values = np.where(outside, np.maximum(dist - slack, 0.0), -(dist + slack))
-        values[band_idx] = band_vals
+        values[band_idx] = np.where(np.isnan(band_vals), values[band_idx], band_vals)
         return cls(origin=origin, spacing=spacing, values=values.astype(np.float32), bounds=bounds)
