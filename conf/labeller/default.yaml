@@ -10,3 +10,9 @@ clearance: 0.0              # extra clearance required between hand and obstacle
 collision_tolerance: 0.001  # leaf radius of the adaptive box collision test
 sdf_resolution: 96          # distance-field cells along the longest side
 ray_offset: 1.0e-05         # ray origin offset inside the surface, x bbox diagonal
+# static load test: the pads must hold the object's weight (REFERENCE 7 extended; see labeller.py)
+grasp_force: 40.0           # N, squeeze force of each finger
+object_density: 500.0       # kg/m^3 of the closed volume (household objects, mostly hollow)
+mass_range: [0.05, 1.0]     # kg, clamp of volume x density
+moment_safety_factor: 1.5   # margin on the weight's moment for transport accelerations
+up: [0.0, 1.0, 0.0]         # object frame; gravity along -up (canonical objects stand y up)

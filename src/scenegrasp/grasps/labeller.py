@@ -7,19 +7,29 @@ For every sampled surface point ``p`` with outward normal ``n``:
 2. antipodal test: the outward normal at ``q`` lies inside the friction cone around ``b``
    (``n_q . b >= cos(atan(mu))``); the cone at ``p`` holds by construction;
 3. width test: ``width <= w_max - max_width_margin``;
-4. ``n_approaches`` approach directions ``a`` evenly spaced in the plane perpendicular to ``b``;
+4. static load test: the grasp must hold the object's weight (``object_density`` x volume,
+   clamped to ``mass_range``) against gravity. A pair of flat pads squeezed with
+   ``grasp_force`` resists a moment about the closing axis by torsional friction,
+   ``2 * (2/3) * mu * F * a``, and a moment about the other axes by shifting pressure within the
+   pads, ``2 * F * a`` (``a`` = half the pad size); the weight's moment about the grasp centre,
+   times ``moment_safety_factor`` (for the accelerations of transport), must stay within both:
+   a heavy object held far from its centre of mass twists out of the fingers;
+5. ``n_approaches`` approach directions ``a`` evenly spaced in the plane perpendicular to ``b``;
    for each, the hand opened to ``min(width + open_margin, w_max)`` plus its straight approach path
    (``approach_backoff`` back along ``-a``: the boxes' exact swept volume) is tested for collision
    with the object and any other obstacles (:class:`~scenegrasp.grasps.collision.CollisionWorld`,
    e.g. a table) through signed distance fields;
-5. ``gs = 1`` when some approach is free; ``a`` is the centre of the longest circular run of free
+6. ``gs = 1`` when some approach is free; ``a`` is the centre of the longest circular run of free
    angles. Ties, and a fully free circle, go to the direction pointing most towards the object's
    centroid.
 
 Steps 1-2 and the distance field are scale-invariant and done once per object in canonical units
-(:meth:`DenseGraspLabeller.prepare`); only steps 3-5 run per scale. That is why the labels depend
+(:meth:`DenseGraspLabeller.prepare`); only steps 3-6 run per scale. That is why the labels depend
 on scale as the paper's Fig. 3 shows: a wide part is graspable on a small bottle and not on a
-large one.
+large one (and a heavy large object only near its centre of mass).
+
+Gravity points along ``-up`` of the object frame (canonical objects stand on their base, y up);
+scenes pass their own ``up``.
 """
 
 from __future__ import annotations
@@ -54,6 +64,11 @@ class LabellerConfig:
     collision_tolerance: float = 0.001  # leaf radius of the adaptive box test
     sdf_resolution: int = 96  # distance-field cells along the longest side
     ray_offset: float = 1e-5  # ray origin offset inside the surface, x bbox diagonal
+    grasp_force: float = 40.0  # N, squeeze force of each finger (static load test)
+    object_density: float = 500.0  # kg/m^3 of the closed volume (household objects, mostly hollow)
+    mass_range: tuple[float, float] = (0.05, 1.0)  # kg, clamp of volume x density
+    moment_safety_factor: float = 1.5  # margin on the weight's moment for transport accelerations
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)  # object frame; gravity along -up
 
     def __post_init__(self) -> None:
         if self.n_points <= 0:
@@ -67,6 +82,17 @@ class LabellerConfig:
                 raise ValueError(f"labeller.{name} must be >= 0, got {getattr(self, name)}")
         if self.collision_tolerance <= 0:
             raise ValueError("labeller.collision_tolerance must be positive")
+        # Hydra hands lists over; keep the dataclass hashable and comparable
+        object.__setattr__(self, "mass_range", tuple(float(v) for v in self.mass_range))
+        object.__setattr__(self, "up", tuple(float(v) for v in self.up))
+        lo, hi = self.mass_range
+        if not 0 < lo <= hi:
+            raise ValueError(f"labeller.mass_range must be 0 < min <= max, got {self.mass_range}")
+        if len(self.up) != 3 or np.linalg.norm(self.up) < 1e-9:
+            raise ValueError(f"labeller.up must be a non-zero 3-vector, got {self.up}")
+        for name in ("grasp_force", "object_density", "moment_safety_factor"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"labeller.{name} must be positive, got {getattr(self, name)}")
 
 
 @dataclass
@@ -83,7 +109,8 @@ class PreparedObject:
     has_contact: np.ndarray  # (N,) bool: the inward ray found an exit point
     unit_width: np.ndarray  # (N,) |q - p| in mesh units (0 without contact)
     antipodal: np.ndarray  # (N,) bool: friction-cone test at q passed
-    centroid: np.ndarray  # (3,)
+    centroid: np.ndarray  # (3,) centre of mass (uniform density)
+    volume: float  # enclosed volume, mesh units cubed
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -139,6 +166,7 @@ class DenseGraspLabeller:
             unit_width=unit_width,
             antipodal=antipodal & has_contact,
             centroid=np.asarray(mesh.center_mass, dtype=np.float64),
+            volume=float(mesh.volume),
             seconds=timings,
         )
 
@@ -162,11 +190,12 @@ class DenseGraspLabeller:
         cfg, grip = self.config, self.gripper
         n = len(prepared.points)
         width = prepared.unit_width * scale
+        baseline = -prepared.normals
         candidate = (
             prepared.antipodal & (width > 0) & (width <= grip.max_width - cfg.max_width_margin)
         )
+        candidate &= self.holds_weight(prepared, scale, baseline, width)
         free = np.zeros((n, cfg.n_approaches), dtype=bool)
-        baseline = -prepared.normals
         e1, e2 = _perpendicular_basis(baseline)
         angles = 2.0 * np.pi * np.arange(cfg.n_approaches) / cfg.n_approaches
 
@@ -215,6 +244,28 @@ class DenseGraspLabeller:
             scale=float(scale),
             meta={"labeller": asdict(cfg), **(meta or {})},
         )
+
+    def object_mass(self, prepared: PreparedObject, scale: float) -> float:
+        """Mass (kg) assumed for the object at ``scale``: density x volume, clamped."""
+        lo, hi = self.config.mass_range
+        return float(np.clip(self.config.object_density * prepared.volume * scale**3, lo, hi))
+
+    def holds_weight(
+        self, prepared: PreparedObject, scale: float, baseline: np.ndarray, width: np.ndarray
+    ) -> np.ndarray:
+        """(N,) bool: the pads can hold the object's weight at each point's grasp (step 4)."""
+        cfg = self.config
+        half_pad = self.gripper.pad_size / 2.0
+        up = np.asarray(cfg.up) / np.linalg.norm(cfg.up)
+        weight = -9.81 * self.object_mass(prepared, scale) * up
+        centre = prepared.points * scale + 0.5 * width[:, None] * baseline
+        lever = prepared.centroid * scale - centre
+        moment = np.cross(lever, weight) * cfg.moment_safety_factor
+        along_b = np.sum(moment * baseline, axis=1)
+        tipping = np.linalg.norm(moment - along_b[:, None] * baseline, axis=1)
+        torsion_limit = 2.0 * (2.0 / 3.0) * cfg.friction * cfg.grasp_force * half_pad
+        tipping_limit = 2.0 * cfg.grasp_force * half_pad
+        return (np.abs(along_b) <= torsion_limit) & (tipping <= tipping_limit)
 
     def label(
         self,

@@ -1,5 +1,7 @@
 import itertools
 
+from dataclasses import replace
+
 import fcl
 import numpy as np
 import pytest
@@ -12,7 +14,8 @@ from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
 
 GRIPPER = PandaGripper()
-CFG = LabellerConfig(n_points=768, n_approaches=12)
+# Light objects: the geometric tests below are about contacts and collisions, not weight
+CFG = LabellerConfig(n_points=768, n_approaches=12, mass_range=(0.01, 0.05))
 
 
 @pytest.fixture(scope="module")
@@ -133,9 +136,11 @@ def test_labels_are_equivariant_under_rigid_transform(labeller):
     pose[:3, :3] = Rotation.from_euler("zyx", [33, -71, 12], degrees=True).as_matrix()
     pose[:3, 3] = [0.3, -0.2, 0.05]
     moved = mesh.copy().apply_transform(pose)
-    a = labeller.label(mesh, [1.0], seed=4)[0]
-    b = labeller.label(moved, [1.0], seed=4)[0]
     rot = pose[:3, :3]
+    a = labeller.label(mesh, [1.0], seed=4)[0]
+    # gravity is part of the object frame: it moves with the mesh
+    moved_labeller = DenseGraspLabeller(replace(CFG, up=tuple(rot @ np.array(CFG.up))))
+    b = moved_labeller.label(moved, [1.0], seed=4)[0]
     np.testing.assert_allclose(b.points, a.points @ rot.T + pose[:3, 3], atol=1e-9)
     np.testing.assert_allclose(b.normals, a.normals @ rot.T, atol=1e-9)
     np.testing.assert_allclose(b.width, a.width, atol=1e-9)
@@ -211,3 +216,25 @@ def test_deterministic_given_seed(labeller):
     np.testing.assert_array_equal(a.points, b.points)
     np.testing.assert_array_equal(a.success, b.success)
     np.testing.assert_array_equal(a.approach, b.approach)
+
+
+def test_heavy_bar_is_only_graspable_near_its_centre_of_mass():
+    """A 40 cm bar of 3 x 3 cm, lying along x (y up), gripped across z: the weight's moment about
+    the closing axis grows with the distance from the centre; torsional friction of the pads
+    (2 * 2/3 * mu * F * a) holds it only up to d = limit / (safety * m * g)."""
+    bar = trimesh.creation.box((0.4, 0.03, 0.03))
+    cfg = LabellerConfig(n_points=1500, n_approaches=12)
+    lab = DenseGraspLabeller(cfg).label(bar, [1.0], seed=8)[0]
+    mass = cfg.object_density * 0.4 * 0.03 * 0.03
+    limit = 2 * (2 / 3) * cfg.friction * cfg.grasp_force * GRIPPER.pad_size / 2
+    d_max = limit / (cfg.moment_safety_factor * mass * 9.81)
+    side = np.abs(lab.normals[:, 2]) > 0.9
+    x = np.abs(lab.points[:, 0])
+    assert 0.03 < d_max < 0.15
+    assert lab.success[side & (x < d_max - 0.02)].mean() > 0.95
+    assert not lab.success[side & (x > d_max + 0.02)].any()
+    # the same bar made of foam is graspable all along
+    light = DenseGraspLabeller(replace(cfg, object_density=20.0)).label(bar, [1.0], seed=8)[0]
+    assert light.success[side & (x < 0.17)].mean() > 0.95
+    with pytest.raises(ValueError, match="mass_range"):
+        LabellerConfig(mass_range=(1.0, 0.5))
