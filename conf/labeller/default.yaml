@@ -6,7 +6,7 @@ friction: 0.5               # friction coefficient mu of the antipodal (friction
 open_margin: 0.02           # the hand opens to width + this for the collision check (<= w_max)
 max_width_margin: 0.005     # widths above w_max - this are rejected
 approach_backoff: 0.05      # length of the straight approach path checked along -a
-clearance: 0.0              # extra clearance required between hand and obstacles
+clearance: 0.002            # clearance required between the open hand and obstacles
 collision_tolerance: 0.001  # leaf radius of the adaptive box collision test
 sdf_resolution: 96          # distance-field cells along the longest side
 ray_offset: 1.0e-05         # ray origin offset inside the surface, x bbox diagonal
@@ -14,5 +14,6 @@ ray_offset: 1.0e-05         # ray origin offset inside the surface, x bbox diago
 grasp_force: 40.0           # N, squeeze force of each finger
 object_density: 500.0       # kg/m^3 of the closed volume (household objects, mostly hollow)
 mass_range: [0.05, 1.0]     # kg, clamp of volume x density
-moment_safety_factor: 1.5   # margin on the weight's moment for transport accelerations
+moment_safety_factor: 1.5   # margin on the weight's moment
+angular_acceleration: 10.0  # rad/s^2 the hand may turn at while carrying the object
 up: [0.0, 1.0, 0.0]         # object frame; gravity along -up (canonical objects stand y up)

@@ -28,9 +28,9 @@ settle_time: 0.15
 lift_height: 0.15
 lift_time: 0.5
 shake_cycles: 3
-shake_frequency: 2.0
+shake_frequency: 1.5
 shake_translation: 0.02
-shake_rotation: 0.3
+shake_rotation: 0.2
 hold_time: 0.25
 start_penetration_tol: 0.001
 contact_tol: 0.002

@@ -11,9 +11,11 @@ For every sampled surface point ``p`` with outward normal ``n``:
    clamped to ``mass_range``) against gravity. A pair of flat pads squeezed with
    ``grasp_force`` resists a moment about the closing axis by torsional friction,
    ``2 * (2/3) * mu * F * a``, and a moment about the other axes by shifting pressure within the
-   pads, ``2 * F * a`` (``a`` = half the pad size); the weight's moment about the grasp centre,
-   times ``moment_safety_factor`` (for the accelerations of transport), must stay within both:
-   a heavy object held far from its centre of mass twists out of the fingers;
+   pads, ``2 * F * a`` (``a`` = half the pad size). The weight's moment about the grasp centre,
+   times ``moment_safety_factor``, plus the moment that turning the hand at
+   ``angular_acceleration`` takes (``m r^2 alpha``, the object as a point mass at its centre of
+   mass ``r`` away), must stay within both: a heavy object held far from its centre of mass
+   twists out of the fingers when it is carried;
 5. ``n_approaches`` approach directions ``a`` evenly spaced in the plane perpendicular to ``b``;
    for each, the hand opened to ``min(width + open_margin, w_max)`` plus its straight approach path
    (``approach_backoff`` back along ``-a``: the boxes' exact swept volume) is tested for collision
@@ -60,14 +62,15 @@ class LabellerConfig:
     open_margin: float = 0.02  # the hand opens to width + open_margin (capped at w_max)
     max_width_margin: float = 0.005  # widths above w_max - this are rejected
     approach_backoff: float = 0.05  # length of the straight approach path checked
-    clearance: float = 0.0  # extra clearance required between hand and obstacles
+    clearance: float = 0.002  # clearance required between the open hand and obstacles
     collision_tolerance: float = 0.001  # leaf radius of the adaptive box test
     sdf_resolution: int = 96  # distance-field cells along the longest side
     ray_offset: float = 1e-5  # ray origin offset inside the surface, x bbox diagonal
     grasp_force: float = 40.0  # N, squeeze force of each finger (static load test)
     object_density: float = 500.0  # kg/m^3 of the closed volume (household objects, mostly hollow)
     mass_range: tuple[float, float] = (0.05, 1.0)  # kg, clamp of volume x density
-    moment_safety_factor: float = 1.5  # margin on the weight's moment for transport accelerations
+    moment_safety_factor: float = 1.5  # margin on the weight's moment
+    angular_acceleration: float = 10.0  # rad/s^2 the hand may turn at while carrying the object
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)  # object frame; gravity along -up
 
     def __post_init__(self) -> None:
@@ -90,6 +93,8 @@ class LabellerConfig:
             raise ValueError(f"labeller.mass_range must be 0 < min <= max, got {self.mass_range}")
         if len(self.up) != 3 or np.linalg.norm(self.up) < 1e-9:
             raise ValueError(f"labeller.up must be a non-zero 3-vector, got {self.up}")
+        if self.angular_acceleration < 0:
+            raise ValueError("labeller.angular_acceleration must be >= 0")
         for name in ("grasp_force", "object_density", "moment_safety_factor"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"labeller.{name} must be positive, got {getattr(self, name)}")
@@ -257,15 +262,17 @@ class DenseGraspLabeller:
         cfg = self.config
         half_pad = self.gripper.pad_size / 2.0
         up = np.asarray(cfg.up) / np.linalg.norm(cfg.up)
-        weight = -9.81 * self.object_mass(prepared, scale) * up
+        mass = self.object_mass(prepared, scale)
         centre = prepared.points * scale + 0.5 * width[:, None] * baseline
         lever = prepared.centroid * scale - centre
-        moment = np.cross(lever, weight) * cfg.moment_safety_factor
+        moment = np.cross(lever, -9.81 * mass * up) * cfg.moment_safety_factor
         along_b = np.sum(moment * baseline, axis=1)
         tipping = np.linalg.norm(moment - along_b[:, None] * baseline, axis=1)
+        # turning about any axis: charged to both components (worst case)
+        inertial = mass * np.sum(lever**2, axis=1) * cfg.angular_acceleration
         torsion_limit = 2.0 * (2.0 / 3.0) * cfg.friction * cfg.grasp_force * half_pad
         tipping_limit = 2.0 * cfg.grasp_force * half_pad
-        return (np.abs(along_b) <= torsion_limit) & (tipping <= tipping_limit)
+        return (np.abs(along_b) + inertial <= torsion_limit) & (tipping + inertial <= tipping_limit)
 
     def label(
         self,

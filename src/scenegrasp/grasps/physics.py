@@ -118,9 +118,9 @@ class PhysicsConfig:
     lift_height: float = 0.15
     lift_time: float = 0.5
     shake_cycles: int = 3
-    shake_frequency: float = 2.0  # Hz
+    shake_frequency: float = 1.5  # Hz
     shake_translation: float = 0.02  # amplitude along the vertical
-    shake_rotation: float = 0.3  # rad, amplitude about the grasp x and y axes (90 deg apart)
+    shake_rotation: float = 0.2  # rad, amplitude about the grasp x and y axes (90 deg apart)
     hold_time: float = 0.25
     # decisions
     start_penetration_tol: float = 0.001  # deeper hand-object overlap at start = collision

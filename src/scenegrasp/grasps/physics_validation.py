@@ -20,7 +20,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.grasps.physics import PhysicsConfig, PhysicsGraspChecker, check_labels
+from scenegrasp.objects.mesh_io import load_mesh
 from scenegrasp.objects.object_set import ObjectItem, ObjectSet
 from scenegrasp.utils.io import write_json_atomic, write_text_atomic
 
@@ -30,8 +32,6 @@ class _Task:
     category: str
     instance_id: str
     mesh_path: str
-    root: str
-    split: str
     label_path: str
     n_positive: int
     n_negative: int
@@ -47,40 +47,51 @@ def plan_tasks(
     seed: int,
     categories: Sequence[str] | None = None,
 ) -> list[_Task]:
-    """Spread each category's sample over its labelled instances and scales, round robin."""
+    """Draw each category's sample uniformly from all its labelled points (every instance and
+    scale), without replacement, then cut it into tasks of at most ``grasps_per_task`` grasps.
+
+    A category with fewer labelled positives (or negatives) than asked gives all it has.
+    """
     if grasps_per_task < 1:
         raise ValueError("grasps_per_task must be >= 1")
+    if positives_per_category < 0 or negatives_per_category < 0:
+        raise ValueError("positives_per_category and negatives_per_category must be >= 0")
     rng = np.random.default_rng(seed)
-    by_cat: dict[str, list[ObjectItem]] = defaultdict(list)
+    pools: dict[str, list[tuple[ObjectItem, Path, int, int]]] = defaultdict(list)
     for item in objects.items(split):
-        if item.label_paths and (categories is None or item.category in categories):
-            by_cat[item.category].append(item)
-    if not by_cat:
+        if categories is not None and item.category not in categories:
+            continue
+        for path in item.label_paths:
+            success = GraspLabels.load(path).success
+            pools[item.category].append((item, path, int(success.sum()), int((~success).sum())))
+    if not pools:
         raise ValueError(f"no labelled instances in split {split!r} of {objects.root}")
     tasks = []
-    for cat, items in sorted(by_cat.items()):
-        pos_left, neg_left = positives_per_category, negatives_per_category
-        order = rng.permutation(len(items))
-        k = 0
-        while pos_left > 0 or neg_left > 0:
-            item = items[order[k % len(items)]]
-            label_path = item.label_paths[rng.integers(len(item.label_paths))]
-            n_pos, n_neg = min(pos_left, grasps_per_task), min(neg_left, grasps_per_task)
-            tasks.append(
-                _Task(
-                    cat,
-                    item.instance_id,
-                    str(item.record.mesh_path),
-                    str(objects.root),
-                    split,
-                    str(label_path),
-                    n_pos,
-                    n_neg,
-                    int(rng.integers(2**31)),
+    for cat, pool in sorted(pools.items()):
+        pos = _draw(rng, np.array([p[2] for p in pool]), positives_per_category)
+        neg = _draw(rng, np.array([p[3] for p in pool]), negatives_per_category)
+        for (item, path, _, _), n_pos, n_neg in zip(pool, pos, neg, strict=True):
+            while n_pos > 0 or n_neg > 0:
+                take_pos, take_neg = min(n_pos, grasps_per_task), min(n_neg, grasps_per_task)
+                tasks.append(
+                    _Task(
+                        cat,
+                        item.instance_id,
+                        str(item.record.mesh_path),
+                        str(path),
+                        take_pos,
+                        take_neg,
+                        int(rng.integers(2**31)),
+                    )
                 )
-            )
-            pos_left, neg_left, k = pos_left - n_pos, neg_left - n_neg, k + 1
+                n_pos, n_neg = n_pos - take_pos, n_neg - take_neg
     return tasks
+
+
+def _draw(rng: np.random.Generator, available: np.ndarray, n: int) -> np.ndarray:
+    """How many of ``n`` draws without replacement fall in each group of ``available`` items."""
+    n = min(n, int(available.sum()))
+    return rng.multivariate_hypergeometric(available, n) if n else np.zeros_like(available)
 
 
 _CHECKER: PhysicsGraspChecker | None = None
@@ -93,8 +104,6 @@ def _init(config: PhysicsConfig) -> None:
 
 
 def _run(task: _Task) -> tuple[_Task, dict[str, Any]]:
-    from scenegrasp.grasps.labels import GraspLabels
-    from scenegrasp.objects.mesh_io import load_mesh
 
     assert _CHECKER is not None, "worker not initialised"
     mesh = load_mesh(task.mesh_path)

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from scenegrasp.grasps.collision import CollisionWorld
+from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
 from scenegrasp.grasps.labeller import DenseGraspLabeller, LabellerConfig
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
@@ -147,10 +147,18 @@ def test_labels_are_equivariant_under_rigid_transform(labeller):
     # from a frame-dependent start: allow a few boundary cases and near-ties to differ
     assert np.mean(a.success == b.success) > 0.97
     assert np.mean(np.abs(a.free_angles - b.free_angles) <= 1) > 0.9
-    both = a.success & b.success
-    cos = np.sum(b.approach[both] * (a.approach[both] @ rot.T), axis=1)
-    step = 2 * np.pi / CFG.n_approaches
-    assert np.mean(cos > np.cos(step + 1e-6)) > 0.9
+    # b's approaches, brought back into a's frame, are collision-free there: the labels of the
+    # moved mesh are valid labels of the original (the chosen angle itself may differ on ties)
+    both = np.nonzero(a.success & b.success)[0]
+    approach_in_a = b.approach[both] @ rot
+    poses = grasp_pose(a.points[both], approach_in_a, a.baseline[both], a.width[both])
+    prepared = labeller.prepare(mesh, seed=4)
+    world = CollisionWorld().add_grid(prepared.sdf)
+    boxes = GRIPPER.collision_boxes(
+        np.minimum(a.width[both] + CFG.open_margin, GRIPPER.max_width), CFG.approach_backoff
+    )
+    hit = boxes_collide(world, poses, boxes, margin=world.error_bound, min_radius=1e-3)
+    assert hit.mean() < 0.03
 
 
 def test_graspable_fraction_of_a_bottle_falls_with_scale(labeller):
@@ -219,14 +227,16 @@ def test_deterministic_given_seed(labeller):
 
 def test_heavy_bar_is_only_graspable_near_its_centre_of_mass():
     """A 40 cm bar of 3 x 3 cm, lying along x (y up), gripped across z: the weight's moment about
-    the closing axis grows with the distance from the centre; torsional friction of the pads
-    (2 * 2/3 * mu * F * a) holds it only up to d = limit / (safety * m * g)."""
+    the closing axis (and the moment to turn it) grows with the distance d from the centre;
+    torsional friction of the pads (2 * 2/3 * mu * F * a) holds it only up to a d_max."""
     bar = trimesh.creation.box((0.4, 0.03, 0.03))
     cfg = LabellerConfig(n_points=1500, n_approaches=12)
     lab = DenseGraspLabeller(cfg).label(bar, [1.0], seed=8)[0]
     mass = cfg.object_density * 0.4 * 0.03 * 0.03
     limit = 2 * (2 / 3) * cfg.friction * cfg.grasp_force * GRIPPER.pad_size / 2
-    d_max = limit / (cfg.moment_safety_factor * mass * 9.81)
+    # safety * m g d + m d^2 alpha = limit
+    qa, qb = mass * cfg.angular_acceleration, cfg.moment_safety_factor * mass * 9.81
+    d_max = (-qb + np.sqrt(qb**2 + 4 * qa * limit)) / (2 * qa)
     side = np.abs(lab.normals[:, 2]) > 0.9
     x = np.abs(lab.points[:, 0])
     assert 0.03 < d_max < 0.15
