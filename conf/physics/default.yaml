@@ -17,12 +17,16 @@ open_margin: 0.02
 density: 500.0
 mass_range: [0.05, 1.0]
 object_friction: 0.8
-decomposition: vhacd
+decomposition: best          # best | vhacd | coacd | convex_hull (best: the tighter of V-HACD and CoACD)
 vhacd_resolution: 400000
 vhacd_concavity: 0.001
 vhacd_max_vertices_per_hull: 64
 vhacd_depth: 20
-cache_dir: ${paths.data_dir}/cache/vhacd  # convex decompositions, shared by runs
+coacd_threshold: 0.05
+coacd_mcts_iterations: 60
+coacd_mcts_nodes: 10
+coacd_preprocess_resolution: 40
+cache_dir: ${paths.data_dir}/cache/convex_parts  # convex decompositions, shared by runs
 close_time: 0.6
 settle_time: 0.15
 lift_height: 0.15

@@ -81,6 +81,9 @@ class GraspResult(str, Enum):
     COLLISION_AT_START = "collision_at_start"
 
 
+_DECOMPOSITIONS = ("best", "vhacd", "coacd", "convex_hull")
+
+
 @dataclass(frozen=True)
 class PhysicsConfig:
     """Settings of the physics check. Lengths in metres, times in seconds, forces in newtons."""
@@ -104,13 +107,19 @@ class PhysicsConfig:
     density: float = 500.0  # kg/m^3
     mass_range: tuple[float, float] = (0.05, 1.0)  # kg, clamp of volume * density
     object_friction: float = 0.8
-    decomposition: Literal["vhacd", "convex_hull"] = "vhacd"  # for concave meshes
+    # for concave meshes: "best" runs V-HACD and CoACD and keeps the parts with the smaller total
+    # volume (the tighter fit: V-HACD keeps thin walls hollow, CoACD keeps gaps between details)
+    decomposition: Literal["best", "vhacd", "coacd", "convex_hull"] = "best"
     # fine enough that thin walls (bowls, mug rims) keep a hollow inside: at 50k voxels and
     # concavity 0.0025 most bowl-rim grasps start in collision with a hull that fills the bowl
     vhacd_resolution: int = 400_000
     vhacd_concavity: float = 0.001
     vhacd_max_vertices_per_hull: int = 64
     vhacd_depth: int = 20
+    coacd_threshold: float = 0.05  # CoACD concavity threshold (unit-diagonal mesh)
+    coacd_mcts_iterations: int = 60
+    coacd_mcts_nodes: int = 10
+    coacd_preprocess_resolution: int = 40
     cache_dir: str | None = None  # on-disk cache of decompositions; None = in memory only
     # procedure
     close_time: float = 0.6  # max time to close; stops early once both fingers stall
@@ -135,9 +144,10 @@ class PhysicsConfig:
         lo, hi = self.mass_range
         if not 0 < lo <= hi:
             raise ValueError(f"mass_range must satisfy 0 < lo <= hi, got {self.mass_range}")
-        if self.decomposition not in ("vhacd", "convex_hull"):
+        if self.decomposition not in _DECOMPOSITIONS:
             raise ValueError(
-                f"decomposition must be 'vhacd' or 'convex_hull', got {self.decomposition!r}"
+                f"decomposition must be one of {', '.join(_DECOMPOSITIONS)}, "
+                f"got {self.decomposition!r}"
             )
         if np.linalg.norm(self.gravity_direction) < 1e-9:
             raise ValueError("gravity_direction must be a non-zero vector")
@@ -245,6 +255,10 @@ def _decomposition_key(vertices: np.ndarray, faces: np.ndarray, config: PhysicsC
         config.vhacd_concavity,
         config.vhacd_max_vertices_per_hull,
         config.vhacd_depth,
+        config.coacd_threshold,
+        config.coacd_mcts_iterations,
+        config.coacd_mcts_nodes,
+        config.coacd_preprocess_resolution,
     )
     h.update(repr(settings).encode())
     return h.hexdigest()
@@ -354,13 +368,37 @@ def _run_vhacd(mesh: trimesh.Trimesh, config: PhysicsConfig, client: int) -> lis
     return hulls
 
 
+def _run_coacd(mesh: trimesh.Trimesh, config: PhysicsConfig) -> list[trimesh.Trimesh]:
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+        threshold=config.coacd_threshold,
+        mcts_iterations=config.coacd_mcts_iterations,
+        mcts_nodes=config.coacd_mcts_nodes,
+        preprocess_resolution=config.coacd_preprocess_resolution,
+        seed=0,
+    )
+    hulls = []
+    for v, _ in parts:
+        try:
+            hulls.append(trimesh.convex.convex_hull(np.asarray(v)))
+        except Exception:  # degenerate (flat) part: skip it
+            continue
+    if not hulls:
+        raise RuntimeError("CoACD returned no usable convex part; try decomposition='vhacd'")
+    return hulls
+
+
 def convex_decomposition(
     mesh: trimesh.Trimesh, config: PhysicsConfig = PhysicsConfig(), client: int | None = None
 ) -> list[trimesh.Trimesh]:
     """Convex parts of ``mesh`` (same frame and units), as PhysicsGraspChecker simulates them.
 
-    A convex mesh is returned as its own hull; a concave one is decomposed with V-HACD (or
-    replaced by its convex hull with ``config.decomposition == "convex_hull"``). Results are
+    A convex mesh is returned as its own hull; a concave one is decomposed as
+    ``config.decomposition`` says: V-HACD, CoACD, the tighter of both (``"best"``), or its
+    convex hull (``"convex_hull"``). Results are
     cached in memory per process and, with ``config.cache_dir``, on disk as ``<sha1>.obj``.
     ``client``: a PyBullet client to run V-HACD in (a temporary one when None).
     """
@@ -375,7 +413,8 @@ def convex_decomposition(
     if diag <= 0:
         raise ValueError("mesh is degenerate: zero bounding-box diagonal")
     unit_vertices = (vertices - centre) / diag
-    key = _decomposition_key(unit_vertices, faces, config)
+    # rounded so that the same canonical mesh scaled by any factor hits the same entry
+    key = _decomposition_key(np.round(unit_vertices, 9), faces, config)
 
     def to_mesh_frame(parts: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[trimesh.Trimesh]:
         return [trimesh.Trimesh(v * diag + centre, f, process=False) for v, f in parts]
@@ -393,13 +432,18 @@ def convex_decomposition(
         if mesh.is_convex or config.decomposition == "convex_hull":
             hulls = [unit.convex_hull]
         else:
-            own = client is None
-            cid = pb.connect(pb.DIRECT) if own else client
-            try:
-                hulls = _run_vhacd(unit, config, cid)
-            finally:
-                if own:
-                    pb.disconnect(physicsClientId=cid)
+            candidates = []
+            if config.decomposition in ("best", "vhacd"):
+                own = client is None
+                cid = pb.connect(pb.DIRECT) if own else client
+                try:
+                    candidates.append(_run_vhacd(unit, config, cid))
+                finally:
+                    if own:
+                        pb.disconnect(physicsClientId=cid)
+            if config.decomposition in ("best", "coacd"):
+                candidates.append(_run_coacd(unit, config))
+            hulls = min(candidates, key=lambda parts: sum(h.volume for h in parts))
         parts = [(np.asarray(h.vertices), np.asarray(h.faces)) for h in hulls]
         if disk is not None:
             _write_hulls_obj(disk, parts)

@@ -213,7 +213,7 @@ def test_hand_urdf_matches_gripper_boxes():
 
 def test_invalid_inputs_raise(checker, box5):
     with pytest.raises(ValueError, match="decomposition"):
-        PhysicsConfig(decomposition="coacd")  # type: ignore[arg-type]
+        PhysicsConfig(decomposition="meshlab")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="grasp_poses"):
         checker.check(box5, np.eye(4), np.zeros((2, 3, 3)), [0.05, 0.05])
     with pytest.raises(ValueError, match="rigid"):
@@ -244,3 +244,23 @@ def test_parallel_matches_serial(box5):
     ser = check_grasps_parallel(jobs, workers=1)
     assert par == ser
     assert [o.reason for o in par[0]] == ["held", "no_contact_after_close"]
+
+
+def test_best_decomposition_is_the_tighter_one_and_scale_free(l_shape):
+    physics._MEMORY_CACHE.clear()
+    volumes = {
+        name: sum(
+            h.volume for h in convex_decomposition(l_shape, PhysicsConfig(decomposition=name))
+        )
+        for name in ("vhacd", "coacd", "best")
+    }
+    assert volumes["best"] == pytest.approx(min(volumes["vhacd"], volumes["coacd"]))
+    # every method stays close to the true volume of the L (no fattened corner)
+    for v in volumes.values():
+        assert l_shape.volume * 0.95 < v < l_shape.volume * 1.15
+    # one decomposition serves every scale: a scaled mesh gets the scaled parts (cache hit)
+    before = physics._CACHE_STATS["memory"]
+    big = l_shape.copy().apply_scale(3.0)
+    parts = convex_decomposition(big, PhysicsConfig(decomposition="best"))
+    assert physics._CACHE_STATS["memory"] == before + 1
+    assert sum(h.volume for h in parts) == pytest.approx(27 * volumes["best"], rel=1e-6)
