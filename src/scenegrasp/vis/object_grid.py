@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +21,12 @@ import trimesh
 
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import grasp_pose
-from scenegrasp.objects.canonical import canonicalize
 from scenegrasp.objects.categories import (
     CATEGORY_NAMES,
     DISTRACTOR,
-    SYNSET_TO_CATEGORY,
     get_category,
 )
+from scenegrasp.objects.object_set import ObjectSet
 from scenegrasp.vis.render import (
     DEFAULT_MESH_COLOR,
     GRASP_FAIL_COLOR,
@@ -273,56 +271,36 @@ def write_object_grid(
     return path
 
 
-def _scale_key(p: Path) -> tuple[int, float, str]:
-    k = p.stem.removeprefix("scale_")
-    try:
-        return (0, float(k), p.name)
-    except ValueError:
-        return (1, 0.0, p.name)
-
-
 def load_grid_items(
     root: str | os.PathLike, per_category: int = 4, split: str = "train"
 ) -> list[GridItem]:
     """Read up to ``per_category`` instances per category from an object-set root.
 
-    Layout: ``obj_models/<split>/<synset>/<instance_id>/model.obj`` and, optionally,
-    ``grasp_labels/<split>/<synset>/<instance_id>/scale_<k>.npz`` (the middle scale is used).
-    The synset folder ``distractor`` holds distractors; unknown folders are skipped with a warning.
-    Meshes are canonicalised (a no-op for meshes already in the canonical frame).
+    The root is read with :class:`~scenegrasp.objects.object_set.ObjectSet`; of an instance's
+    label files the middle scale is shown.
     """
-    root = Path(root)
     if per_category <= 0:
         raise ValueError(f"per_category must be positive, got {per_category}")
-    models = root / "obj_models" / split
-    if not root.is_dir():
-        raise FileNotFoundError(f"object-set root not found: {root}")
+    objects = ObjectSet(root)
+    try:
+        found = objects.items(split)
+    except (FileNotFoundError, ValueError) as exc:
+        raise ValueError(f"no objects found in split {split!r} of {root}: {exc}") from exc
     items: list[GridItem] = []
-    synset_dirs = sorted(p for p in models.iterdir() if p.is_dir()) if models.is_dir() else []
-    for syn_dir in synset_dirs:
-        if syn_dir.name == DISTRACTOR.synset:
-            cat = DISTRACTOR
-        elif syn_dir.name in SYNSET_TO_CATEGORY:
-            cat = SYNSET_TO_CATEGORY[syn_dir.name]
-        else:
-            warnings.warn(f"skipping unknown synset folder {syn_dir}", stacklevel=2)
+    shown: dict[str, int] = {}
+    for item in found:
+        if shown.get(item.category, 0) >= per_category:
             continue
-        inst_dirs = sorted(p for p in syn_dir.iterdir() if (p / "model.obj").is_file())
-        for inst in inst_dirs[:per_category]:
-            obj = inst / "model.obj"
-            try:
-                mesh = trimesh.load(obj, force="mesh")
-            except Exception as exc:
-                raise ValueError(f"cannot read mesh {obj}: {exc}") from exc
-            if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-                raise ValueError(f"mesh {obj} is empty or not a triangle mesh")
-            label_dir = root / "grasp_labels" / split / syn_dir.name / inst.name
-            label_files = sorted(label_dir.glob("scale_*.npz"), key=_scale_key)
-            labels = GraspLabels.load(label_files[len(label_files) // 2]) if label_files else None
-            items.append(GridItem(cat.name, inst.name, canonicalize(mesh), labels))
+        n_labels = len(item.label_paths)
+        labels = ObjectSet.load_labels(item, n_labels // 2) if n_labels else None
+        items.append(
+            GridItem(item.category, item.instance_id, objects.load_mesh(item).mesh, labels)
+        )
+        shown[item.category] = shown.get(item.category, 0) + 1
     if not items:
         raise ValueError(
-            f"no objects found under {models} (expected <synset>/<instance_id>/model.obj)"
+            f"no objects found under {objects.root / 'obj_models' / split} "
+            "(expected <synset>/<instance_id>/model.obj)"
         )
     return items
 
