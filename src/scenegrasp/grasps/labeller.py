@@ -247,7 +247,12 @@ class DenseGraspLabeller:
             width_bin=width_bin,
             free_angles=free.sum(axis=1),
             scale=float(scale),
-            meta={"labeller": asdict(cfg), **(meta or {})},
+            meta={
+                "labeller": asdict(cfg),
+                "mass_kg": self.object_mass(prepared, scale),
+                "collision_tested_points": len(idx),
+                **(meta or {}),
+            },
         )
 
     def object_mass(self, prepared: PreparedObject, scale: float) -> float:
@@ -391,6 +396,8 @@ def benchmark_labeller(
         "sdf_s": float(np.median([p["sdf"] for p in parts])),
         "rays_s": float(np.median([p["rays"] for p in parts])),
         "graspable_fraction": result.graspable_fraction,
+        # the collision test's workload: points that passed the contact, width and load tests
+        "collision_tested_points": int(result.meta["collision_tested_points"]),
         "n_points": labeller.config.n_points,
         "n_approaches": labeller.config.n_approaches,
         "repeats": repeats,

@@ -27,7 +27,12 @@ def _node(cfg: DictConfig, key: str) -> dict[str, Any]:
 
 
 def run_bench_labeller(cfg: DictConfig) -> list[BenchRecord]:
-    """Time the labeller on one procedural object per category, at the middle of its scale range.
+    """Time the labeller on one procedural object per category.
+
+    The scale is ``cfg.scale`` or, when that is null, ``scale_quantile`` of the way through the
+    category's range. The collision test dominates the per-scale cost, and it only runs on points
+    that pass the contact, width and load tests: ``collision_tested_points`` reports that
+    workload next to the timings.
 
     Records per category (and ``all``: the median over categories): ``prepare_s`` (sampling,
     inward rays and distance field: once per object), ``label_scale_s`` (one more scale of the
@@ -56,7 +61,10 @@ def run_bench_labeller(cfg: DictConfig) -> list[BenchRecord]:
     per_key: dict[str, list[float]] = {}
     for cat in categories:
         lo, hi = get_category(cat).scale_range
-        scale = float(cfg.scale) if cfg.get("scale") is not None else (lo + hi) / 2.0
+        quantile = float(cfg.scale_quantile)
+        if not 0.0 <= quantile <= 1.0:
+            raise ConfigError(f"scale_quantile must be in [0, 1], got {quantile}")
+        scale = float(cfg.scale) if cfg.get("scale") is not None else lo + quantile * (hi - lo)
         mesh = generate_object(cat, int(cfg.seed))
         res = benchmark_labeller(
             mesh, scale, labeller_cfg, int(cfg.repeats), pin_one_core=bool(cfg.pin_one_core)
@@ -69,8 +77,9 @@ def run_bench_labeller(cfg: DictConfig) -> list[BenchRecord]:
             "cold_object_scale_s",
             "amortised_object_scale_s",
             "graspable_fraction",
+            "collision_tested_points",
         ):
-            unit = "" if key == "graspable_fraction" else "s"
+            unit = "s" if key.endswith("_s") else ""
             records.append(BenchRecord(f"labeller/{key}", float(res[key]), unit, settings))
             per_key.setdefault(key, []).append(float(res[key]))
         log.info(
@@ -80,7 +89,7 @@ def run_bench_labeller(cfg: DictConfig) -> list[BenchRecord]:
             res["cold_object_scale_s"],
         )
     for key, values in per_key.items():
-        unit = "" if key == "graspable_fraction" else "s"
+        unit = "s" if key.endswith("_s") else ""
         settings = {**base, "category": "all (median)"}
         records.append(BenchRecord(f"labeller/{key}", float(np.median(values)), unit, settings))
     return records
