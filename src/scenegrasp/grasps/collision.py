@@ -48,7 +48,7 @@ class CollisionWorld:
         norm = np.linalg.norm(n)
         if norm < 1e-12:
             raise ValueError("plane normal has zero length")
-        self.planes.append((n / norm, float(offset) / norm))
+        self.planes.append((n / norm, float(offset) / float(norm)))
         return self
 
     @property

@@ -231,7 +231,7 @@ class DenseGraspLabeller:
             )
             free[idx] = ~hit.reshape(len(idx), k)
 
-        success = free.any(axis=1)
+        success = np.asarray(free.any(axis=1))
         theta = _best_angles(free, angles, e1, e2, baseline, prepared.points, prepared.centroid)
         approach_out = np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2
         approach_out[~success] = 0.0

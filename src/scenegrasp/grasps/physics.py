@@ -435,7 +435,7 @@ def convex_decomposition(
             candidates = []
             if config.decomposition in ("best", "vhacd"):
                 own = client is None
-                cid = pb.connect(pb.DIRECT) if own else client
+                cid: int = pb.connect(pb.DIRECT) if client is None else client
                 try:
                     candidates.append(_run_vhacd(unit, config, cid))
                 finally:

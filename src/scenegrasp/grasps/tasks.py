@@ -23,7 +23,7 @@ def _node(cfg: DictConfig, key: str) -> dict[str, Any]:
     value = OmegaConf.to_container(cfg[key], resolve=True)
     if not isinstance(value, dict):
         raise ConfigError(f"config node {key!r} must be a mapping, got {value!r}")
-    return value
+    return {str(k): v for k, v in value.items()}
 
 
 def run_bench_labeller(cfg: DictConfig) -> list[BenchRecord]:

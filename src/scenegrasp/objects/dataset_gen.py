@@ -495,7 +495,7 @@ def _isolated_child(conn: Any, init_args: tuple[Any, ...], task: InstanceTask) -
 def _run_isolated(
     tasks: Sequence[InstanceTask],
     workers: int,
-    ctx: mp.context.BaseContext,
+    ctx: Any,  # a multiprocessing context (BaseContext lacks Process in the stubs)
     init_args: tuple[Any, ...],
     on_result: Callable[[dict], None],
 ) -> None:
@@ -592,7 +592,7 @@ def _verify_item(out_dir: Path, item: Mapping[str, Any], task: InstanceTask) -> 
     mesh_path = out_dir / task.mesh_relpath
     try:
         mesh = trimesh.load(mesh_path, force="mesh", process=False)
-        if len(mesh.faces) == 0:
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             return False
         for k, rel in enumerate(task.label_relpaths):
             scale = task.scales[k]

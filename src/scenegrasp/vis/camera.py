@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def _as_size(image_size: int | tuple[int, int]) -> tuple[int, int]:
@@ -86,7 +87,7 @@ class Intrinsics:
 
 
 def look_at_pose(
-    eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 1.0, 0.0)
+    eye: np.ndarray, target: np.ndarray, up: ArrayLike = (0.0, 1.0, 0.0)
 ) -> np.ndarray:
     """(4, 4) ``cam_to_world`` of a camera at ``eye`` looking at ``target``.
 
@@ -140,7 +141,7 @@ class Camera:
         eye: np.ndarray,
         target: np.ndarray,
         intrinsics: Intrinsics,
-        up: np.ndarray = (0.0, 1.0, 0.0),
+        up: ArrayLike = (0.0, 1.0, 0.0),
     ) -> Camera:
         """A camera at ``eye`` looking at ``target`` with world ``up`` pointing up in the image."""
         return cls(intrinsics, look_at_pose(eye, target, up))
@@ -248,7 +249,7 @@ def orbit_camera(
     azimuth_deg: float,
     elevation_deg: float,
     intrinsics: Intrinsics,
-    up: np.ndarray = (0.0, 1.0, 0.0),
+    up: ArrayLike = (0.0, 1.0, 0.0),
 ) -> Camera:
     """A camera on a sphere around ``target``, looking at it, for a ``y``-up world.
 

@@ -244,7 +244,9 @@ def write_object_grid(
                     fontweight="bold" if k == 0 else "normal",
                     color="#222222" if k == 0 else "#555555",
                 )  # fmt: skip
-    handles = [
+    from matplotlib.artist import Artist
+
+    handles: list[Artist] = [
         Patch(facecolor=GRASP_SUCCESS_COLOR, edgecolor="none", label="graspable point"),
         Patch(facecolor=GRASP_FAIL_COLOR, edgecolor="none", label="no collision-free grasp"),
         Patch(facecolor=DEFAULT_MESH_COLOR, edgecolor="#999999", label="unlabelled object"),

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import manifold3d
 import numpy as np
 import trimesh
+from numpy.typing import ArrayLike
 
 _AXIS_EPS = 1e-12
 
@@ -23,12 +24,13 @@ _AXIS_EPS = 1e-12
 # --------------------------------------------------------------------------------------------
 
 
-def arc(center: Sequence[float], radius: float, a0: float, a1: float, n: int) -> np.ndarray:
+def arc(center: ArrayLike, radius: float, a0: float, a1: float, n: int) -> np.ndarray:
     """Points on a circular arc from angle ``a0`` to ``a1`` (radians, inclusive), shape (n, 2)."""
     if n < 2:
         raise ValueError(f"an arc needs at least 2 points, got {n}")
     t = np.linspace(a0, a1, n)
-    return np.column_stack([center[0] + radius * np.cos(t), center[1] + radius * np.sin(t)])
+    c = np.asarray(center, dtype=np.float64)
+    return np.column_stack([c[0] + radius * np.cos(t), c[1] + radius * np.sin(t)])
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -324,7 +326,7 @@ def rounded_cylinder(
 
 
 def rounded_box(
-    extents: Sequence[float],
+    extents: ArrayLike,
     radius: float,
     center: Sequence[float] = (0.0, 0.0, 0.0),
     subdivisions: int = 2,

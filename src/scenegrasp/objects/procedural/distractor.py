@@ -93,7 +93,7 @@ def build(params: Mapping[str, ParamValue]) -> trimesh.Trimesh:
         mesh = hull(np.array(base + top))
     elif shape == "wedge":
         bx, bz, h = e[0] / 2, e[2] / 2, e[1]
-        pts = [[sx * bx, 0.0, sz * bz] for sx in (-1, 1) for sz in (-1, 1)]
+        pts = np.array([[sx * bx, 0.0, sz * bz] for sx in (-1, 1) for sz in (-1, 1)])
         pts += [[sx * bx, h, -bz] for sx in (-1, 1)]
         mesh = hull(np.array(pts))
     elif shape in ("lshape", "tshape"):
