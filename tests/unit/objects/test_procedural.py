@@ -312,3 +312,20 @@ def test_rounded_slab_extents():
     assert m.is_volume
     assert np.allclose(m.extents, [1.0, 0.1, 0.6], atol=1e-9)
     assert m.bounds[0, 1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_every_distractor_shape_builds():
+    """Each distractor shape, found by its first seed, is a valid canonical mesh (a shape that the
+    variety test's 40 seeds happen to miss would otherwise go untested)."""
+    from scenegrasp.objects.procedural.distractor import SHAPES
+
+    first_seed: dict[str, int] = {}
+    for seed in range(2000):
+        first_seed.setdefault(str(sample_parameters("distractor", seed)["shape"]), seed)
+        if len(first_seed) == len(SHAPES):
+            break
+    assert set(first_seed) == set(SHAPES)
+    for shape, seed in first_seed.items():
+        mesh = generate_object("distractor", seed)
+        assert mesh.is_watertight and mesh.volume > 0, shape
+        check_canonical(mesh)

@@ -93,9 +93,9 @@ def build(params: Mapping[str, ParamValue]) -> trimesh.Trimesh:
         mesh = hull(np.array(base + top))
     elif shape == "wedge":
         bx, bz, h = e[0] / 2, e[2] / 2, e[1]
-        pts = np.array([[sx * bx, 0.0, sz * bz] for sx in (-1, 1) for sz in (-1, 1)])
-        pts += [[sx * bx, h, -bz] for sx in (-1, 1)]
-        mesh = hull(np.array(pts))
+        bottom = [[sx * bx, 0.0, sz * bz] for sx in (-1, 1) for sz in (-1, 1)]
+        ridge = [[sx * bx, h, -bz] for sx in (-1, 1)]
+        mesh = hull(np.array(bottom + ridge))
     elif shape in ("lshape", "tshape"):
         t = get_float(params, "arm_ratio")
         # the upright arm is kept off the foot's faces: coplanar faces make the boolean emit
