@@ -1,4 +1,4 @@
-# The same steps as .ci/run: CPU torch first, the package with dev+train extras, ruff, pytest.
+# The same steps as .ci/run: CPU torch first, the package with dev+train extras, ruff, mypy, pytest.
 name: CI
 
 on:
@@ -39,6 +39,9 @@ jobs:
 
       - name: ruff format --check
         run: ruff format --check .
+
+      - name: mypy
+        run: mypy
 
       - name: Tests (python -m pytest)
         run: |

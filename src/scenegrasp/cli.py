@@ -74,8 +74,14 @@ COMMANDS: tuple[Command, ...] = (
             "procedural objects of the six NOCS categories with dense grasp labels"),
     Command("bench", "labeller", "bench_labeller", "scenegrasp.grasps.tasks:run_bench_labeller",
             "time the dense grasp labeller on one object per category", bench=True),
+    Command("bench", "decoder", "bench_decoder",
+            "scenegrasp.models.bench_decoder:run_bench_decoder",
+            "time decoding K objects in one batch", bench=True),
     Command("check", "labels", "check_labels", "scenegrasp.grasps.tasks:run_check_labels",
             "physics check (pybullet) of an object set's grasp labels, per category"),
+    Command("train", "shapegrasp", "train_shapegrasp",
+            "scenegrasp.training.train:train_shapegrasp",
+            "train the stage-1 shape-grasp auto-encoder"),
 )  # fmt: skip
 
 

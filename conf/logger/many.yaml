@@ -1,0 +1,5 @@
+# CSV, TensorBoard and W&B (offline) together.
+defaults:
+  - csv
+  - tensorboard
+  - wandb

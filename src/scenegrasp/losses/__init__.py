@@ -1,0 +1,1 @@
+"""Losses: pure functions over tensors, shapes in the docstrings, the paper's equations cited."""

@@ -1,0 +1,1 @@
+"""Metrics: torchmetrics ``Metric`` classes that only accumulate, over a functional core."""

@@ -1,0 +1,141 @@
+"""Stage 1: the scale-based shape-grasp auto-encoder (paper section III-A, REFERENCE section 4).
+
+:class:`ShapeGraspAE` = :class:`~scenegrasp.models.components.pointnet.PointNetEncoder` (canonical
+point cloud -> 128-d embedding) + :class:`~scenegrasp.models.components.shape_grasp_decoder.
+ShapeGraspDecoder` ((embedding, metric scale) -> N canonical points with dense grasps).
+
+The scene network of stage 2 regresses the embedding and reuses :meth:`ShapeGraspAE.decode` to
+decode all K objects of a frame in one batch::
+
+    ae = ShapeGraspAE()
+    out = ae.decode(embedding, scale)         # (K, 128), (K,) metres -> ShapeGraspOutput
+    out.points, out.grasp_prob, out.width     # (K, N, 3), (K, N), (K, N) metres
+
+Inputs are checked (``ValueError`` naming the tensor) for shape, NaN/inf and non-positive
+scales; ``check_inputs=False`` keeps only the shape checks, which never read a tensor's values
+(the value checks are a device sync on a GPU). The model is device and dtype agnostic: move it
+with ``.to(...)``; the scale is cast to the embedding's device and dtype.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from torch import Tensor, nn
+
+from scenegrasp.models.components.pointnet import PointNetEncoder, check_points
+from scenegrasp.models.components.shape_grasp_decoder import (
+    SCALE_INPUTS,
+    ShapeGraspDecoder,
+    ShapeGraspOutput,
+    gram_schmidt,
+)
+
+__all__ = ["ShapeGraspAE", "ShapeGraspAEConfig", "ShapeGraspOutput", "gram_schmidt"]
+
+
+@dataclass(frozen=True)
+class ShapeGraspAEConfig:
+    """Sizes of the auto-encoder; the defaults are the paper's.
+
+    Attributes:
+        n_points: N, points per decoded object (the decoder's output size; the encoder takes
+            any number).
+        embedding_dim: E, the shape-grasp embedding.
+        encoder_point_widths: per-point convolutions before the first global max-pool.
+        encoder_global_widths: per-point convolutions after concatenating that global feature.
+        decoder_widths: hidden fully connected layers of the decoder.
+        n_width_bins: equal width bins over [0, max_width].
+        max_width: the gripper's maximum opening (m), Panda 0.08.
+        use_scale: ``False`` is the ablation whose decoder sees the embedding alone.
+        scale_input: ``"metres"``: the metric scale (bounding-box diagonal, m) enters the decoder
+            as is, as in the paper; ``"normalised"``: divided by ``scale_reference``.
+        scale_reference: divisor of ``scale_input="normalised"`` (m).
+        check_inputs: refuse NaN/inf inputs and non-positive scales (shapes are always checked).
+
+    Lists (as Hydra gives them) are accepted for the width tuples.
+    """
+
+    n_points: int = 2048
+    embedding_dim: int = 128
+    encoder_point_widths: tuple[int, ...] = (64, 128)
+    encoder_global_widths: tuple[int, ...] = (256, 1024)
+    decoder_widths: tuple[int, ...] = (512, 1024)
+    n_width_bins: int = 10
+    max_width: float = 0.08
+    use_scale: bool = True
+    scale_input: str = "metres"
+    scale_reference: float = 0.3
+    check_inputs: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("encoder_point_widths", "encoder_global_widths", "decoder_widths"):
+            value = tuple(int(v) for v in getattr(self, name))
+            if not value or min(value) < 1:
+                raise ValueError(f"{name} must be a non-empty list of positive ints, got {value}")
+            object.__setattr__(self, name, value)
+        for name in ("n_points", "embedding_dim", "n_width_bins"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not float(self.max_width) > 0:
+            raise ValueError(f"max_width must be positive metres, got {self.max_width!r}")
+        if self.scale_input not in SCALE_INPUTS:
+            raise ValueError(f"scale_input must be one of {SCALE_INPUTS}, got {self.scale_input!r}")
+        if not float(self.scale_reference) > 0:
+            raise ValueError(f"scale_reference must be positive, got {self.scale_reference!r}")
+
+
+class ShapeGraspAE(nn.Module):
+    """PointNet encoder + shape-grasp decoder; see the module docstring."""
+
+    def __init__(self, config: ShapeGraspAEConfig | None = None) -> None:
+        super().__init__()
+        config = config if config is not None else ShapeGraspAEConfig()
+        self.config = config
+        self.encoder = PointNetEncoder(
+            point_widths=config.encoder_point_widths,
+            global_widths=config.encoder_global_widths,
+            embedding_dim=config.embedding_dim,
+            check_values=config.check_inputs,
+        )
+        self.decoder = ShapeGraspDecoder(
+            embedding_dim=config.embedding_dim,
+            n_points=config.n_points,
+            widths=config.decoder_widths,
+            n_width_bins=config.n_width_bins,
+            max_width=config.max_width,
+            use_scale=config.use_scale,
+            scale_input=config.scale_input,
+            scale_reference=config.scale_reference,
+            check_values=config.check_inputs,
+        )
+
+    def encode(self, points: Tensor) -> Tensor:
+        """(B, N_in, 3) canonical points, any N_in >= 1 -> (B, E) embedding."""
+        return self.encoder(points)
+
+    def decode(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
+        """(B, E) embeddings and (B,) metric scales (m) -> B decoded objects of N points.
+
+        Objects are decoded independently: a batch of K gives the same as K single decodes.
+        """
+        return self.decoder(embedding, scale)
+
+    def forward(self, points: Tensor, scale: Tensor) -> ShapeGraspOutput:
+        """Encode (B, N_in, 3) canonical points and decode them at (B,) metric scales.
+
+        The returned output also holds the ``embedding`` (B, E).
+        """
+        check_points(points, "points", values=False)
+        if not isinstance(scale, Tensor) or scale.shape != points.shape[:1]:
+            got = tuple(scale.shape) if isinstance(scale, Tensor) else type(scale).__name__
+            raise ValueError(
+                f"scale must have shape (B,) = ({points.shape[0]},), one metric scale per point "
+                f"cloud, got {got}"
+            )
+        embedding = self.encode(points)
+        out = self.decode(embedding, scale)
+        out.embedding = embedding
+        return out

@@ -1,0 +1,489 @@
+"""Stage 1 as a LightningModule: the shape-grasp auto-encoder, its loss, metrics and optimiser.
+
+:class:`ShapeGraspModule` wraps the plain :class:`~scenegrasp.models.shape_grasp_ae.ShapeGraspAE`
+(``module.model``) and adds what training needs (REFERENCE section 4):
+
+* ``training_step``: :func:`~scenegrasp.losses.shape_grasp.shape_grasp_loss`, every term logged
+  per step as ``train/<key>`` (``train/loss``, ``train/loss_shape``, ``train/loss_grasp``,
+  ``train/loss_gs``, ``train/loss_width``, ``train/loss_6dof``, ``train/gate_fraction``);
+* ``validation_step`` / ``test_step``: ``<split>/loss`` (epoch mean) and the stage-1 metrics
+  (:class:`~scenegrasp.metrics.shape_grasp.ShapeGraspMetric`, DDP-synced by torchmetrics)
+  logged at the epoch's end as ``<split>/<key>``, ``<split>/<key>/<category>`` per category;
+* ``configure_optimizers``: the optimiser and an optional LR scheduler from plain config
+  mappings with a ``_target_`` (Hydra style), e.g. ``{"_target_": "torch.optim.Adam",
+  "lr": 1e-4}`` and ``{"_target_": "torch.optim.lr_scheduler.StepLR", "step_size": 50,
+  "gamma": 0.5}``; the scheduler's learning rate is logged as ``train/lr``.
+
+Only plain containers are saved as hyper-parameters (``hparams.yaml``, the checkpoint's
+``hyper_parameters``): no pickled Python objects, so a checkpoint loads with
+``torch.load(weights_only=True)``. Every checkpoint also carries a ``"scenegrasp"`` entry with
+the model config, the package version and, when the training task set it, the run's resolved
+config.
+
+Loading: :func:`load_shapegrasp_checkpoint` rebuilds the module from a checkpoint and, given the
+model config you expect, refuses one made with another (``ValueError`` naming every differing
+field); :func:`load_shapegrasp_weights` loads a checkpoint's weights into an existing
+:class:`ShapeGraspAE`, with an error listing the tensors whose shapes differ. Nothing here
+mentions a device: Lightning places the module, the metrics move with it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from torch import Tensor, nn
+
+import scenegrasp
+from scenegrasp.losses.shape_grasp import ShapeGraspLossConfig, shape_grasp_loss
+from scenegrasp.metrics.shape_grasp import ShapeGraspMetric
+from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
+
+__all__ = [
+    "CHECKPOINT_KEY",
+    "ShapeGraspModule",
+    "check_checkpoint_model_config",
+    "checkpoint_model_config",
+    "load_shapegrasp_checkpoint",
+    "load_shapegrasp_weights",
+    "model_config_differences",
+    "read_checkpoint",
+]
+
+#: Key of the scenegrasp entry in a checkpoint (format version, model config, run config).
+CHECKPOINT_KEY = "scenegrasp"
+CHECKPOINT_FORMAT_VERSION = 1
+#: Model-config fields that do not change the network or its weights (not compared on load).
+RUNTIME_ONLY_FIELDS = frozenset({"check_inputs"})
+DEFAULT_OPTIMIZER: dict[str, Any] = {
+    "_target_": "torch.optim.Adam",
+    "lr": 1e-4,
+    "weight_decay": 0.0,
+}
+SPLITS = ("train", "val", "test")
+
+
+# --------------------------------------------------------------------------------------------
+# Plain containers
+# --------------------------------------------------------------------------------------------
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as plain JSON/YAML-able containers: DictConfig, dataclasses and tuples unfolded."""
+    if isinstance(value, (DictConfig, ListConfig)):
+        value = OmegaConf.to_container(value, resolve=True)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise TypeError(f"not a plain config value: {value!r} ({type(value).__name__})")
+
+
+def _qualname(obj: Any) -> str:
+    return f"{obj.__module__}.{obj.__qualname__}"
+
+
+def _factory_spec(spec: Any, what: str) -> dict[str, Any] | None:
+    """An optimiser/scheduler spec as a plain ``{"_target_": ..., **kwargs}`` mapping.
+
+    Accepts such a mapping (a DictConfig too), ``None``, or a ``functools.partial`` of a class
+    or function with plain keyword arguments (what ``hydra.utils.instantiate`` makes from
+    ``_partial_: true``): it is stored as the equivalent mapping, so that hyper-parameters stay
+    plain.
+    """
+    if spec is None:
+        return None
+    if isinstance(spec, functools.partial):
+        if spec.args:
+            raise ValueError(f"{what}: a partial with positional arguments cannot be saved")
+        spec = {"_target_": _qualname(spec.func), **spec.keywords}
+    elif callable(spec) and not isinstance(spec, Mapping):
+        spec = {"_target_": _qualname(spec)}
+    try:
+        plain = _plain(spec)
+    except TypeError as exc:
+        raise ValueError(f"{what} must be a mapping of plain values: {exc}") from exc
+    if not isinstance(plain, dict) or not isinstance(plain.get("_target_"), str):
+        raise ValueError(
+            f"{what} must be a mapping with a '_target_' (e.g. {{'_target_': "
+            f"'torch.optim.Adam', 'lr': 1e-4}}), got {spec!r}"
+        )
+    plain.pop("_partial_", None)
+    return plain
+
+
+def _build(spec: Mapping[str, Any], first: Any) -> Any:
+    """Call ``spec['_target_']`` with ``first`` and the rest of ``spec`` as keyword arguments."""
+    from hydra.utils import get_object
+
+    kwargs = {k: v for k, v in spec.items() if k != "_target_"}
+    return get_object(spec["_target_"])(first, **kwargs)
+
+
+def _model_config(value: ShapeGraspAEConfig | Mapping[str, Any] | None) -> ShapeGraspAEConfig:
+    if value is None:
+        return ShapeGraspAEConfig()
+    if isinstance(value, ShapeGraspAEConfig):
+        return value
+    fields = _plain(value)
+    known = {f.name for f in dataclasses.fields(ShapeGraspAEConfig)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValueError(
+            f"model config has unknown fields {unknown}; ShapeGraspAEConfig takes {sorted(known)}"
+        )
+    return ShapeGraspAEConfig(**fields)
+
+
+def _loss_config(value: ShapeGraspLossConfig | Mapping[str, Any] | None) -> ShapeGraspLossConfig:
+    if value is None:
+        return ShapeGraspLossConfig()
+    if isinstance(value, ShapeGraspLossConfig):
+        return value
+    fields = _plain(value)
+    fields.pop("_target_", None)
+    return ShapeGraspLossConfig(**fields)
+
+
+# --------------------------------------------------------------------------------------------
+# The module
+# --------------------------------------------------------------------------------------------
+
+
+class ShapeGraspModule(pl.LightningModule):
+    """Training wrapper of :class:`ShapeGraspAE`; see the module docstring.
+
+    Args:
+        model_config: :class:`ShapeGraspAEConfig` or a mapping of its fields.
+        loss_config: :class:`~scenegrasp.losses.shape_grasp.ShapeGraspLossConfig` or a mapping.
+        optimizer: ``{"_target_": "torch.optim.Adam", "lr": ..., ...}`` (called with the
+            parameters) or a ``functools.partial``; default Adam, lr 1e-4, no weight decay.
+        scheduler: the same for an LR scheduler (called with the optimiser), or ``None``.
+        scheduler_interval: ``"epoch"`` or ``"step"``: when the scheduler steps.
+        metrics: keyword arguments of :class:`ShapeGraspMetric` (``nn_radius``, ``gs_threshold``).
+    """
+
+    def __init__(
+        self,
+        model_config: ShapeGraspAEConfig | Mapping[str, Any] | None = None,
+        loss_config: ShapeGraspLossConfig | Mapping[str, Any] | None = None,
+        optimizer: Mapping[str, Any] | Callable[..., Any] | None = None,
+        scheduler: Mapping[str, Any] | Callable[..., Any] | None = None,
+        scheduler_interval: str = "epoch",
+        metrics: Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(
+                f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}"
+            )
+        self.model_config = _model_config(model_config)
+        self.loss_config = _loss_config(loss_config)
+        for name in ("n_width_bins", "max_width"):  # the loss reads the decoder's width bins
+            a, b = getattr(self.model_config, name), getattr(self.loss_config, name)
+            if a != b:
+                raise ValueError(f"loss_config.{name}={b!r} differs from model_config.{name}={a!r}")
+        optimizer_spec = _factory_spec(optimizer, "optimizer") or dict(DEFAULT_OPTIMIZER)
+        scheduler_spec = _factory_spec(scheduler, "scheduler")
+        metric_kwargs = _plain(metrics) if metrics is not None else {}
+        self.save_hyperparameters(
+            {
+                "model_config": _plain(self.model_config),
+                "loss_config": _plain(self.loss_config),
+                "optimizer": optimizer_spec,
+                "scheduler": scheduler_spec,
+                "scheduler_interval": scheduler_interval,
+                "metrics": metric_kwargs,
+            }
+        )
+        self.model = ShapeGraspAE(self.model_config)
+        self.val_metrics = ShapeGraspMetric(**metric_kwargs)
+        self.test_metrics = ShapeGraspMetric(**metric_kwargs)
+        #: the run's resolved config (plain dict), saved into checkpoints; set by the train task
+        self.run_config: dict[str, Any] | None = None
+
+    # ---------------------------------------------------------------------------------------
+    def forward(self, points: Tensor, scale: Tensor) -> ShapeGraspOutput:
+        """(B, N_in, 3) canonical points, (B,) metric scales (m) -> :class:`ShapeGraspOutput`."""
+        return self.model(points, scale)
+
+    def _loss(self, batch: Mapping[str, Any]) -> tuple[ShapeGraspOutput, dict[str, Tensor]]:
+        """The decoded batch and the loss terms (``"loss"`` keeps its graph, the rest detached)."""
+        output = self.model(batch["points"], batch["scale"])
+        result = shape_grasp_loss(output, batch, self.loss_config)
+        terms = result.log_dict()
+        terms["loss"] = result.loss
+        return output, terms
+
+    @staticmethod
+    def _batch_size(batch: Mapping[str, Any]) -> int:
+        return int(batch["points"].shape[0])
+
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        _, losses = self._loss(batch)
+        n = self._batch_size(batch)
+        self.log("train/loss", _scalar(losses["loss"]), prog_bar=True, on_step=True,
+                 on_epoch=False, batch_size=n)  # fmt: skip
+        self.log_dict(
+            {f"train/{k}": _scalar(v) for k, v in losses.items() if k != "loss"},
+            on_step=True,
+            on_epoch=False,
+            batch_size=n,
+        )
+        return losses["loss"]
+
+    def _eval_step(self, batch: Mapping[str, Any], split: str) -> None:
+        output, losses = self._loss(batch)
+        self.log(
+            f"{split}/loss",
+            losses["loss"].detach(),
+            on_step=False,
+            on_epoch=True,
+            prog_bar=split == "val",
+            batch_size=self._batch_size(batch),
+            sync_dist=True,
+        )
+        self._metrics(split).update(output.detach(), batch)
+
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._eval_step(batch, "val")
+
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._eval_step(batch, "test")
+
+    def _metrics(self, split: str) -> ShapeGraspMetric:
+        return self.val_metrics if split == "val" else self.test_metrics
+
+    def _log_metrics(self, split: str) -> None:
+        metric = self._metrics(split)
+        if not metric.update_called:  # e.g. limit_val_batches=0
+            return
+        values = metric.compute()  # synced across processes by torchmetrics
+        self.log_dict({f"{split}/{k}": _scalar(v) for k, v in values.items()}, sync_dist=False)
+        metric.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_metrics("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_metrics("test")
+
+    # ---------------------------------------------------------------------------------------
+    def configure_optimizers(self) -> Any:
+        optimizer = _build(self.hparams["optimizer"], self.parameters())
+        spec = self.hparams["scheduler"]
+        if spec is None:
+            return optimizer
+        scheduler = _build(spec, optimizer)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {
+                "scheduler": scheduler,
+                "interval": self.hparams["scheduler_interval"],
+                "frequency": 1,
+                "name": "train/lr",
+            },
+        }
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint[CHECKPOINT_KEY] = {
+            "format_version": CHECKPOINT_FORMAT_VERSION,
+            "scenegrasp_version": scenegrasp.__version__,
+            "model_config": _plain(self.model_config),
+            "run_config": self.run_config,
+        }
+
+
+def _scalar(value: Any) -> Tensor | float:
+    if isinstance(value, Tensor):
+        return value.detach().float().reshape(())
+    return float(value)
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+def read_checkpoint(path: str | os.PathLike[str], map_location: Any = "cpu") -> dict[str, Any]:
+    """Load a Lightning checkpoint file (``weights_only``: no code runs), with clear errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # pickle/zip errors: truncated or not a checkpoint
+        raise ValueError(f"{path} is not a readable checkpoint: {exc}") from exc
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+        raise ValueError(f"{path} is not a Lightning checkpoint (no 'state_dict')")
+    return ckpt
+
+
+def checkpoint_model_config(ckpt: Mapping[str, Any], source: str = "checkpoint") -> dict[str, Any]:
+    """The model config saved in a checkpoint (a plain dict of :class:`ShapeGraspAEConfig` fields)."""
+    entry = ckpt.get(CHECKPOINT_KEY)
+    if isinstance(entry, Mapping) and isinstance(entry.get("model_config"), Mapping):
+        return dict(entry["model_config"])
+    hparams = ckpt.get("hyper_parameters")
+    if isinstance(hparams, Mapping) and isinstance(hparams.get("model_config"), Mapping):
+        return dict(hparams["model_config"])
+    raise ValueError(f"{source} is not a scenegrasp shape-grasp checkpoint (no model config)")
+
+
+def _normalised_fields(config: ShapeGraspAEConfig | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(config, ShapeGraspAEConfig):
+        values = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    else:
+        defaults = {f.name: f.default for f in dataclasses.fields(ShapeGraspAEConfig)}
+        values = {**defaults, **_plain(config)}  # fields a checkpoint predates take defaults
+
+    def norm(v: Any) -> Any:
+        return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+    return {k: norm(v) for k, v in values.items() if k not in RUNTIME_ONLY_FIELDS}
+
+
+def model_config_differences(
+    saved: ShapeGraspAEConfig | Mapping[str, Any], expected: ShapeGraspAEConfig | Mapping[str, Any]
+) -> list[str]:
+    """One line per differing field: ``"decoder_widths: checkpoint (512, 1024), expected (64,)"``.
+
+    Fields in :data:`RUNTIME_ONLY_FIELDS` are ignored; fields missing from a mapping take
+    :class:`ShapeGraspAEConfig`'s defaults.
+    """
+    a, b = _normalised_fields(saved), _normalised_fields(expected)
+    lines = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key, "<missing>"), b.get(key, "<missing>")
+        if va != vb and not (isinstance(va, (int, float)) and isinstance(vb, (int, float))
+                             and not isinstance(va, bool) and float(va) == float(vb)):  # fmt: skip
+            lines.append(f"{key}: checkpoint {va!r}, expected {vb!r}")
+    return lines
+
+
+def check_checkpoint_model_config(
+    ckpt: Mapping[str, Any],
+    expected: ShapeGraspAEConfig | Mapping[str, Any],
+    source: str = "checkpoint",
+) -> None:
+    """Raise ``ValueError`` naming every field where the checkpoint's model config differs."""
+    diff = model_config_differences(checkpoint_model_config(ckpt, source), expected)
+    if diff:
+        raise ValueError(
+            f"{source} was trained with a different model config ({len(diff)} field"
+            f"{'s' if len(diff) > 1 else ''} differ): " + "; ".join(diff)
+        )
+
+
+def load_shapegrasp_checkpoint(
+    path: str | os.PathLike[str],
+    expected_model_config: ShapeGraspAEConfig | Mapping[str, Any] | None = None,
+    map_location: Any = "cpu",
+) -> ShapeGraspModule:
+    """Rebuild a :class:`ShapeGraspModule` from a checkpoint written by training.
+
+    Args:
+        path: a ``.ckpt`` file.
+        expected_model_config: when given, the checkpoint's model config must match it (except
+            :data:`RUNTIME_ONLY_FIELDS`), else ``ValueError`` naming the fields that differ.
+        map_location: where the tensors are loaded (``"cpu"``; the module can be moved later).
+
+    Returns:
+        the module in eval mode, its hyper-parameters those of the checkpoint.
+    """
+    ckpt = read_checkpoint(path, map_location)
+    source = str(path)
+    if expected_model_config is not None:
+        check_checkpoint_model_config(ckpt, expected_model_config, source)
+    hparams = ckpt.get("hyper_parameters")
+    if not isinstance(hparams, Mapping):
+        hparams = {"model_config": checkpoint_model_config(ckpt, source)}
+    known = {
+        "model_config",
+        "loss_config",
+        "optimizer",
+        "scheduler",
+        "scheduler_interval",
+        "metrics",
+    }
+    module = ShapeGraspModule(**{k: v for k, v in hparams.items() if k in known})
+    _load_state(module, ckpt["state_dict"], source)
+    entry = ckpt.get(CHECKPOINT_KEY)
+    if isinstance(entry, Mapping):
+        module.run_config = entry.get("run_config")
+    return module.eval()
+
+
+def load_shapegrasp_weights(
+    model: ShapeGraspAE, path: str | os.PathLike[str], map_location: Any = "cpu"
+) -> ShapeGraspAE:
+    """Load a training checkpoint's auto-encoder weights into ``model`` (an existing network).
+
+    Raises:
+        ValueError: the checkpoint's network has other sizes than ``model`` (the message gives
+            the differing config fields and tensor shapes) or other parameters.
+    """
+    ckpt = read_checkpoint(path, map_location)
+    source = str(path)
+    prefix = "model."
+    state = {k[len(prefix) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
+    if not state:
+        raise ValueError(f"{source} holds no auto-encoder weights (no '{prefix}*' tensors)")
+    try:
+        saved_config = checkpoint_model_config(ckpt, source)
+    except ValueError:
+        saved_config = None
+    if saved_config is not None and isinstance(getattr(model, "config", None), ShapeGraspAEConfig):
+        diff = model_config_differences(saved_config, model.config)
+        if diff:
+            detail = _shape_mismatches(model, state)
+            raise ValueError(
+                f"{source} does not fit this model: "
+                + "; ".join(diff)
+                + (f" (tensors: {'; '.join(detail[:6])})" if detail else "")
+            )
+    _load_state(model, state, source)
+    return model
+
+
+def _shape_mismatches(module: nn.Module, state: Mapping[str, Tensor]) -> list[str]:
+    own = module.state_dict()
+    return [
+        f"{k}: checkpoint {tuple(v.shape)}, model {tuple(own[k].shape)}"
+        for k, v in state.items()
+        if k in own and tuple(own[k].shape) != tuple(v.shape)
+    ]
+
+
+def _load_state(module: nn.Module, state: Mapping[str, Tensor], source: str) -> None:
+    own = module.state_dict()
+    problems = _shape_mismatches(module, state)
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    if problems or missing or unexpected:
+        parts = []
+        if problems:
+            parts.append("shape mismatches: " + "; ".join(problems[:8]))
+        if missing:
+            parts.append(f"missing from the checkpoint: {_few(missing)}")
+        if unexpected:
+            parts.append(f"not in the model: {_few(unexpected)}")
+        raise ValueError(f"cannot load the weights of {source}: " + " | ".join(parts))
+    module.load_state_dict(state, strict=True)
+
+
+def _few(names: Iterable[str], n: int = 6) -> str:
+    names = list(names)
+    more = f" (+{len(names) - n} more)" if len(names) > n else ""
+    return ", ".join(names[:n]) + more

@@ -1,0 +1,371 @@
+"""``scenegrasp train shapegrasp``: fit the stage-1 shape-grasp auto-encoder, test its best checkpoint.
+
+:func:`train_shapegrasp` is the whole task, a pure function of its config (``conf/
+train_shapegrasp.yaml``); the CLI only composes the config and calls it. It seeds everything
+(``seed``), instantiates the datamodule (``data``), the :class:`~scenegrasp.models.
+shape_grasp_module.ShapeGraspModule` (``model``, with ``loss``), the loggers (``logger``), the
+callbacks (``callbacks``) and the Trainer (``trainer``), fits, tests the best checkpoint and
+writes into the run folder (``paths.output_dir``)::
+
+    config.yaml               the resolved config (the only saved config: no pickles)
+    checkpoints/last.ckpt     after every validation: what a resumed run starts from
+    checkpoints/epochNNN-stepNNNNNN.ckpt   the best by val/chamfer (callbacks.model_checkpoint)
+    csv/metrics.csv           train/*, val/*, test/* per step (logger=csv; hparams.yaml beside)
+    tensorboard/, wandb/      with logger=tensorboard / wandb / many
+    metrics.json              the test metrics of the best checkpoint, its path, steps, epochs
+    scale_figure.png          one test object decoded at several scales (paper Fig. 4)
+
+Resuming a killed (or finished) run: run the same command again with the old run folder::
+
+    scenegrasp train shapegrasp experiment=stage1_cpu \\
+        hydra.run.dir=outputs/train_shapegrasp/runs/2024-05-01_12-00-00_123456
+
+``ckpt_path: last`` (the default) resumes from ``<run dir>/checkpoints/last.ckpt`` when it exists
+and starts afresh otherwise; ``ckpt_path=null`` always starts afresh (into a new run folder,
+please: the old checkpoints would be mixed in); ``ckpt_path=<file>`` resumes from that file.
+Give the same overrides as the first time (a larger ``trainer.max_epochs`` trains on): a
+checkpoint whose model config differs from the config's is refused with the differing fields
+named, other differences from the checkpointed run's config are logged as warnings. The
+CSV logger keeps the rows logged before the checkpoint and drops those after it, TensorBoard
+purges its events after it and W&B continues the same run (its id is derived from the run
+folder), so the logs read as one uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from scenegrasp.config import ConfigError
+from scenegrasp.utils.io import (
+    resolved_container,
+    stable_hash,
+    write_json_atomic,
+    write_resolved_config,
+)
+
+log = logging.getLogger(__name__)
+
+METRICS_FORMAT_VERSION = 1
+#: Config keys whose change between a run and its resumption is expected (not warned about).
+_RESUME_FREE_KEYS = ("paths", "ckpt_path", "trainer.max_epochs", "trainer.max_steps", "logger",
+                     "callbacks.progress_bar", "scale_figure", "test", "data.num_workers")  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoint to resume from
+# --------------------------------------------------------------------------------------------
+
+
+def _checkpoint_dir(cfg: DictConfig, run_dir: Path) -> Path:
+    """The ModelCheckpoint callback's ``dirpath`` (default ``<run dir>/checkpoints``)."""
+    for node in (cfg.get("callbacks") or {}).values():
+        if isinstance(node, Mapping) and str(node.get("_target_", "")).endswith("ModelCheckpoint"):
+            if node.get("dirpath"):
+                return Path(str(node["dirpath"]))
+    return run_dir / "checkpoints"
+
+
+def resolve_ckpt_path(value: Any, checkpoint_dir: Path) -> Path | None:
+    """``ckpt_path`` -> the checkpoint to resume from, or ``None`` (start afresh).
+
+    ``null``: none; ``"last"``: ``checkpoint_dir/last.ckpt`` if it exists, else none; anything
+    else: that file, which must exist (``ConfigError`` otherwise).
+    """
+    if value is None or str(value).strip().lower() in ("", "null", "none"):
+        return None
+    if str(value) == "last":
+        last = checkpoint_dir / "last.ckpt"
+        if last.is_file():
+            return last
+        log.info("no %s: starting a new run", last)
+        return None
+    path = Path(str(value)).expanduser()
+    if not path.is_file():
+        raise ConfigError(f"ckpt_path={value!r}: no such checkpoint file")
+    return path
+
+
+def _resume_step(ckpt: Mapping[str, Any]) -> int:
+    """The logging step a run resumed from ``ckpt`` logs its first training batch at.
+
+    That is the checkpoint's ``global_step`` (optimizer steps done; rows logged by the
+    validation that wrote the checkpoint carry ``global_step - 1``). The loop's own
+    ``_batches_that_stepped`` is not used: in a checkpoint written during validation it still
+    lags one behind.
+    """
+    return int(ckpt.get("global_step", 0))
+
+
+def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in node.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def config_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    """``"key: old -> new"`` for every leaf that differs, except :data:`_RESUME_FREE_KEYS`."""
+    a, b = _flatten(old), _flatten(new)
+
+    def free(key: str) -> bool:
+        return any(key == f or key.startswith(f + ".") for f in _RESUME_FREE_KEYS)
+
+    return [
+        f"{k}: {a.get(k, '<unset>')!r} -> {b.get(k, '<unset>')!r}"
+        for k in sorted(set(a) | set(b))
+        if not free(k) and a.get(k, "<unset>") != b.get(k, "<unset>")
+    ]
+
+
+def check_resume(ckpt_path: Path, module: Any, run_config: Mapping[str, Any]) -> int:
+    """Check that ``ckpt_path`` can be resumed with this config; return its logging step.
+
+    Raises:
+        ConfigError: the checkpoint's model config differs from ``module.model_config``.
+    """
+    from scenegrasp.models.shape_grasp_module import (
+        CHECKPOINT_KEY,
+        check_checkpoint_model_config,
+        read_checkpoint,
+    )
+
+    try:
+        ckpt = read_checkpoint(ckpt_path)
+        check_checkpoint_model_config(ckpt, module.model_config, str(ckpt_path))
+    except ValueError as exc:
+        raise ConfigError(f"cannot resume: {exc}") from exc
+    old = (ckpt.get(CHECKPOINT_KEY) or {}).get("run_config")
+    if isinstance(old, Mapping):
+        diff = config_differences(old, run_config)
+        if diff:
+            log.warning(
+                "resuming %s with a config that differs from that run's in %d place(s): %s",
+                ckpt_path, len(diff), "; ".join(diff[:10]) + (" ..." if len(diff) > 10 else ""),
+            )  # fmt: skip
+    step = _resume_step(ckpt)
+    log.info("resuming from %s (epoch %s, step %d)", ckpt_path, ckpt.get("epoch"), step)
+    return step
+
+
+# --------------------------------------------------------------------------------------------
+# Loggers and callbacks
+# --------------------------------------------------------------------------------------------
+
+
+def _wandb_offline(value: Any) -> bool:
+    """``logger.wandb.offline``: ``null`` follows ``$WANDB_MODE`` (offline when unset)."""
+    if value is not None:
+        return bool(value)
+    return os.environ.get("WANDB_MODE", "offline").strip().lower() in ("offline", "dryrun")
+
+
+def build_loggers(node: Any, run_dir: Path, resume_step: int | None) -> list[Any]:
+    """Instantiate every ``logger.<name>`` that has a ``_target_`` (a null entry is skipped)."""
+    from hydra.utils import instantiate
+
+    loggers = []
+    for name, lg_cfg in (node or {}).items():
+        if not isinstance(lg_cfg, Mapping) or "_target_" not in lg_cfg:
+            continue
+        target = str(lg_cfg["_target_"])
+        extra: dict[str, Any] = {}
+        if target.endswith("WandbLogger"):
+            extra["offline"] = _wandb_offline(lg_cfg.get("offline"))
+            if not lg_cfg.get("id") and not lg_cfg.get("version"):
+                extra["id"] = f"sg-{stable_hash(str(run_dir.resolve()), 12)}"  # resumes continue it
+        elif target.endswith("TensorBoardLogger") and resume_step is not None:
+            extra["purge_step"] = resume_step
+        logger = instantiate(lg_cfg, **extra)
+        if hasattr(logger, "resume_step"):
+            logger.resume_step = resume_step
+        log.debug("logger %s: %s", name, type(logger).__name__)
+        loggers.append(logger)
+    return loggers
+
+
+def build_callbacks(node: Any) -> list[Any]:
+    """Instantiate every ``callbacks.<name>`` that has a ``_target_``."""
+    from hydra.utils import instantiate
+
+    return [
+        instantiate(c) for c in (node or {}).values() if isinstance(c, Mapping) and "_target_" in c
+    ]
+
+
+def _finish_wandb(loggers: list[Any]) -> None:
+    if any(type(lg).__name__ == "WandbLogger" for lg in loggers):
+        import wandb
+
+        if wandb.run is not None:
+            wandb.finish()
+
+
+# --------------------------------------------------------------------------------------------
+# The task
+# --------------------------------------------------------------------------------------------
+
+
+def _json_value(value: Any) -> Any:
+    if hasattr(value, "item"):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _relative(path: str | os.PathLike[str] | None, run_dir: Path) -> str | None:
+    if not path:
+        return None
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(run_dir.resolve()))
+    except ValueError:
+        return str(p)
+
+
+def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
+    """Fit the shape-grasp auto-encoder from ``cfg`` and test its best checkpoint.
+
+    Returns:
+        what ``metrics.json`` holds: ``test`` (``{"test/chamfer": ..., ...}``, ``None`` for a
+        metric that is not finite), ``best_checkpoint`` / ``last_checkpoint`` (relative to the
+        run folder), ``best_score`` (of ``monitor``), ``global_step``, ``epochs``, ``run_dir``.
+    """
+    import lightning.pytorch as pl
+    from hydra.utils import instantiate
+
+    run_dir = Path(str(cfg.paths.output_dir)).resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(cfg, run_dir / "config.yaml")
+    run_config = resolved_container(cfg)
+
+    root = cfg.data.get("root")
+    if root is not None and not Path(str(root)).is_dir():
+        raise ConfigError(
+            f"object set not found: data.root={root}; make it with `scenegrasp generate objects "
+            "objects=<preset>` or point data.root at one"
+        )
+    pl.seed_everything(int(cfg.seed), workers=True)
+
+    datamodule = instantiate(cfg.data)
+    module = instantiate(
+        cfg.model, loss_config=OmegaConf.to_container(cfg.loss, resolve=True), _recursive_=False
+    )
+    module.run_config = run_config
+
+    ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), _checkpoint_dir(cfg, run_dir))
+    resume_step = check_resume(ckpt_path, module, run_config) if ckpt_path else None
+
+    loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
+    callbacks = build_callbacks(cfg.get("callbacks"))
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    try:
+        for logger in trainer.loggers:
+            logger.log_hyperparams(run_config)
+        with warnings.catch_warnings():
+            if ckpt_path is not None:  # resuming into its own run folder: expected
+                warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+
+        ckpt_cb = trainer.checkpoint_callback
+        fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
+        best = fit["best"]
+        test: dict[str, Any] = {}
+        if cfg.get("test", True):
+            if not best:
+                log.warning("no best checkpoint (checkpointing off?): testing the final weights")
+            results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
+            test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
+        summary = {
+            "format_version": METRICS_FORMAT_VERSION,
+            "run_dir": str(run_dir),
+            "test": test,
+            "best_checkpoint": _relative(best, run_dir),
+            "last_checkpoint": _relative(fit["last"], run_dir),
+            "monitor": getattr(ckpt_cb, "monitor", None),
+            "best_score": _json_value(fit["best_score"]),
+            "global_step": fit["global_step"],
+            "epochs": fit["epochs"],
+            "resumed_from": _relative(ckpt_path, run_dir),
+        }
+        if trainer.is_global_zero:
+            write_json_atomic(run_dir / "metrics.json", summary)
+            fig_cfg = cfg.get("scale_figure") or {}
+            if fig_cfg.get("enabled", False):
+                if best and Path(best).is_file():  # what trainer.test used (not so in ddp_spawn)
+                    from scenegrasp.models.shape_grasp_module import load_shapegrasp_weights
+
+                    load_shapegrasp_weights(module.model, best)
+                _scale_figure(module, datamodule, run_dir / "scale_figure.png", fig_cfg, bool(test))
+    finally:
+        _finish_wandb(loggers)
+    log.info("test metrics: %s", {k: v for k, v in test.items() if "/" not in k[5:]})
+    return summary
+
+
+def _fit_state(trainer: Any, last_ckpt: Path) -> dict[str, Any]:
+    """Global step, epochs done, best and last checkpoint paths and the best score after fit.
+
+    A spawned strategy (``ddp_spawn``) fits in child processes: this process's loops stay at 0
+    and its checkpoint callback learns only the best path. The rest then comes from
+    ``last_ckpt`` (memory-mapped: the weights are not read).
+    """
+    cb = trainer.checkpoint_callback
+    state = {
+        "global_step": int(trainer.global_step),
+        "epochs": int(trainer.current_epoch),
+        "best": getattr(cb, "best_model_path", "") or "",
+        "last": getattr(cb, "last_model_path", "") or "",
+        "best_score": getattr(cb, "best_model_score", None),
+    }
+    if state["global_step"] == 0 and last_ckpt.is_file():
+        import torch
+
+        ckpt = torch.load(last_ckpt, map_location="cpu", weights_only=True, mmap=True)
+        batches = ckpt.get("loops", {}).get("fit_loop", {}).get("epoch_loop.batch_progress", {})
+        state["global_step"] = int(ckpt.get("global_step", 0))
+        state["epochs"] = int(ckpt.get("epoch", 0)) + int(bool(batches.get("is_last_batch")))
+        state["last"] = str(last_ckpt)
+        for key, value in (ckpt.get("callbacks") or {}).items():
+            if str(key).startswith("ModelCheckpoint") and isinstance(value, Mapping):
+                state["best"] = state["best"] or value.get("best_model_path") or ""
+                if state["best_score"] is None:
+                    state["best_score"] = value.get("best_model_score")
+    return state
+
+
+def _scale_figure(module: Any, datamodule: Any, path: Path, fig_cfg: Any, tested: bool) -> None:
+    """Paper Fig. 4 for the first test (or val) object: decoded at scales over its category's range."""
+    import numpy as np
+
+    from scenegrasp.objects.categories import ID_TO_CATEGORY
+    from scenegrasp.vis.scale_figure import write_scale_figure
+
+    try:
+        loader = datamodule.test_dataloader() if tested else datamodule.val_dataloader()
+        batch = next(iter(loader))
+        category = ID_TO_CATEGORY.get(int(batch["category"][0]))
+        lo, hi = category.scale_range if category is not None else (0.1, 0.4)
+        scales = list(fig_cfg.get("scales") or np.linspace(lo, hi, int(fig_cfg.get("n_scales", 4))))
+        name = batch["instance_id"][0] if "instance_id" in batch else "object"
+        write_scale_figure(
+            module.model,
+            batch["points"][0],
+            scales,
+            path,
+            n_grasps=int(fig_cfg.get("n_grasps", 5)),
+            title=f"{name}: decoded at {len(scales)} scales",
+        )
+        log.info("wrote %s", path)
+    except Exception as exc:  # a figure must not fail a finished training run
+        log.warning("scale figure not written: %s: %s", type(exc).__name__, exc)

@@ -1,0 +1,292 @@
+"""Stage-1 training end to end on a tiny real object set: run folder, resume, checkpoints, configs.
+
+The object set is made once per module by the real pipeline (``generate_object_set``, the
+``tiny`` preset with a coarse labeller: 2 categories x (2 train + 1 val + 1 test) instances x 2
+scales, 256 points, ~2 s); training uses ``experiment=stage1_tiny`` (a tiny network, batch 4:
+2 steps per epoch, seconds per run).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import shutil
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from omegaconf import OmegaConf
+
+from scenegrasp import cli
+from scenegrasp.config import ConfigError, compose_config
+from scenegrasp.losses.shape_grasp import ShapeGraspLossConfig
+from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig
+from scenegrasp.models.shape_grasp_module import (
+    ShapeGraspModule,
+    load_shapegrasp_checkpoint,
+    load_shapegrasp_weights,
+    model_config_differences,
+)
+from scenegrasp.objects.dataset_gen import generate_object_set
+from scenegrasp.training.train import config_differences, resolve_ckpt_path, train_shapegrasp
+from scenegrasp.utils.io import stable_hash
+
+REPO_CONF = Path(__file__).resolve().parents[3] / "conf"
+TINY_STEPS_PER_EPOCH = 2  # 4 train instances x 2 scales, batch 4
+
+
+@pytest.fixture(autouse=True)
+def _quiet(monkeypatch):
+    """No stray env (W&B, root dir), and undo the logging set-up of CLI runs."""
+    for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
+        monkeypatch.delenv(var, raising=False)
+    root = logging.getLogger()
+    saved = (list(root.handlers), root.level)
+    yield
+    for handler in root.handlers:
+        if handler not in saved[0]:
+            handler.close()
+    root.handlers[:] = saved[0]
+    root.setLevel(saved[1])
+
+
+@pytest.fixture(scope="module")
+def object_root(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("objects") / "tiny"
+    cfg = compose_config(
+        "generate_objects",
+        ["objects=tiny", "labeller=fast", "labeller.n_points=256", "labeller.n_approaches=4",
+         "labeller.sdf_resolution=32", "objects.distractors.train=0", f"out_dir={out}",
+         "workers=0", "preview.enabled=false"],
+        output_dir=out.parent / "gen_run",
+    )  # fmt: skip
+    return generate_object_set(cfg)
+
+
+def _cfg(run_dir: Path, root: Path, *overrides: str):
+    return compose_config(
+        "train_shapegrasp",
+        ["experiment=stage1_tiny", "trainer=cpu", f"data.root={root}",
+         "scale_figure.enabled=false", *overrides],
+        output_dir=run_dir,
+    )  # fmt: skip
+
+
+def _csv_rows(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "csv" / "metrics.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _logged(rows: list[dict[str, str]]) -> Counter:
+    """How often each (step, key) was logged."""
+    return Counter((r["step"], k) for r in rows for k, v in r.items() if v != "" and k != "step")
+
+
+@pytest.fixture(scope="module")
+def trained(object_root, tmp_path_factory) -> dict:
+    """One uninterrupted 2-epoch run (with the scale figure)."""
+    run_dir = tmp_path_factory.mktemp("run_full")
+    summary = train_shapegrasp(_cfg(run_dir, object_root, "scale_figure.enabled=true"))
+    return {"run_dir": run_dir, "summary": summary}
+
+
+# -- a full run --------------------------------------------------------------------------------
+
+
+def test_run_writes_checkpoints_metrics_logs_and_config(trained):
+    run_dir, summary = trained["run_dir"], trained["summary"]
+    assert summary["global_step"] == 2 * TINY_STEPS_PER_EPOCH and summary["epochs"] == 2
+    assert (run_dir / "checkpoints" / "last.ckpt").is_file()
+    best = run_dir / summary["best_checkpoint"]
+    assert best.is_file() and best.name != "last.ckpt"
+    on_disk = json.loads((run_dir / "metrics.json").read_text())
+    assert on_disk == json.loads(json.dumps(summary))
+    for key in ("test/loss", "test/chamfer", "test/chamfer_cm", "test/gs_ap", "test/gs_acc",
+                "test/width_acc", "test/width_acc_1bin", "test/approach_err_deg"):  # fmt: skip
+        assert key in summary["test"], key
+    assert summary["test"]["test/chamfer"] > 0
+    assert summary["monitor"] == "val/chamfer" and summary["best_score"] > 0
+    rows = _csv_rows(run_dir)
+    train_steps = [int(r["step"]) for r in rows if r.get("train/loss")]
+    assert train_steps == list(range(2 * TINY_STEPS_PER_EPOCH))  # log_every_n_steps=1
+    assert {"train/loss_shape", "train/gate_fraction", "train/lr", "val/loss", "val/chamfer",
+            "test/chamfer"} <= set(rows[0])  # fmt: skip
+    saved = OmegaConf.load(run_dir / "config.yaml")  # resolved, no hydra node
+    assert saved.model.model_config.n_points == 256 and "hydra" not in saved
+    assert (run_dir / "scale_figure.png").stat().st_size > 0
+
+
+def test_checkpoint_holds_plain_hyperparameters_only(trained):
+    run_dir = trained["run_dir"]
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)  # no pickles
+    hp = ckpt["hyper_parameters"]
+    assert hp["model_config"]["embedding_dim"] == 16
+    assert hp["optimizer"] == {"_target_": "torch.optim.Adam", "lr": 1e-3, "weight_decay": 0.0}
+    assert ckpt["scenegrasp"]["run_config"]["task_name"] == "train_shapegrasp"
+    text = (run_dir / "csv" / "hparams.yaml").read_text()
+    assert "!!python" not in text
+    assert yaml.safe_load(text)["model_config"]["decoder_widths"] == [64, 128]
+
+
+def test_best_checkpoint_loads_with_its_config(trained):
+    run_dir, summary = trained["run_dir"], trained["summary"]
+    expected = ShapeGraspAEConfig(**OmegaConf.load(run_dir / "config.yaml").model.model_config)
+    module = load_shapegrasp_checkpoint(run_dir / summary["best_checkpoint"], expected)
+    assert isinstance(module, ShapeGraspModule) and not module.training
+    out = module(torch.rand(3, 50, 3) - 0.5, torch.tensor([0.1, 0.2, 0.3]))
+    assert out.points.shape == (3, 256, 3) and out.width_logits.shape == (3, 256, 10)
+
+    net = ShapeGraspAE(expected)
+    load_shapegrasp_weights(net, run_dir / summary["best_checkpoint"])
+    for (name, a), b in zip(net.state_dict().items(), module.model.state_dict().values()):
+        assert torch.equal(a, b), name
+
+
+def test_incompatible_checkpoint_names_the_differing_fields(trained):
+    ckpt = trained["run_dir"] / "checkpoints" / "last.ckpt"
+    saved = ShapeGraspAEConfig(
+        **OmegaConf.load(trained["run_dir"] / "config.yaml").model.model_config
+    )
+    other = replace(saved, embedding_dim=32, decoder_widths=(64,))
+    with pytest.raises(ValueError, match=r"embedding_dim: checkpoint 16, expected 32") as err:
+        load_shapegrasp_checkpoint(ckpt, other)
+    assert "decoder_widths" in str(err.value) and "n_points" not in str(err.value)
+    # weights into a network of other sizes: the fields and the tensor shapes are named
+    with pytest.raises(ValueError, match="embedding_dim") as err:
+        load_shapegrasp_weights(ShapeGraspAE(other), ckpt)
+    assert "shape" in str(err.value) or "checkpoint (" in str(err.value)
+    # a runtime-only field is no incompatibility
+    assert model_config_differences(saved, replace(saved, check_inputs=False)) == []
+
+
+def test_resume_with_another_model_config_is_refused(trained, object_root, tmp_path):
+    ckpt = tmp_path / "other.ckpt"
+    shutil.copy(trained["run_dir"] / "checkpoints" / "last.ckpt", ckpt)
+    cfg = _cfg(tmp_path / "run", object_root, f"ckpt_path={ckpt}",
+               "model.model_config.encoder_point_widths=[8,16]")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"cannot resume: .*encoder_point_widths: checkpoint"):
+        train_shapegrasp(cfg)
+
+
+# -- resume --------------------------------------------------------------------------------
+
+
+def test_resumed_run_matches_an_uninterrupted_one(trained, object_root, tmp_path, monkeypatch):
+    """1 epoch, then the documented resume (the same command, hydra.run.dir=<that run>) to 2."""
+    monkeypatch.chdir(tmp_path)
+    run_dir = tmp_path / "run"
+    base = ["train", "shapegrasp", "experiment=stage1_tiny", "trainer=cpu",
+            f"data.root={object_root}", "scale_figure.enabled=false", f"hydra.run.dir={run_dir}"]  # fmt: skip
+    assert cli.main([*base, "trainer.max_epochs=1"]) == 0
+    first = json.loads((run_dir / "metrics.json").read_text())
+    assert first["global_step"] == TINY_STEPS_PER_EPOCH and first["resumed_from"] is None
+
+    assert cli.main([*base, "trainer.max_epochs=2"]) == 0
+    second = json.loads((run_dir / "metrics.json").read_text())
+    assert second["resumed_from"] == "checkpoints/last.ckpt"
+    assert second["global_step"] == trained["summary"]["global_step"]
+    assert second["epochs"] == trained["summary"]["epochs"]
+
+    resumed, full = _logged(_csv_rows(run_dir)), _logged(_csv_rows(trained["run_dir"]))
+    twice = [k for k, n in resumed.items() if n > 1 and k[1] != "epoch"]  # epoch: on every row
+    assert not twice, twice
+    assert resumed == full  # the same steps and keys as the uninterrupted run
+
+
+def test_ckpt_path_resolution(tmp_path):
+    assert resolve_ckpt_path(None, tmp_path) is None
+    assert resolve_ckpt_path("last", tmp_path) is None  # nothing to resume: start afresh
+    (tmp_path / "last.ckpt").write_bytes(b"")
+    assert resolve_ckpt_path("last", tmp_path) == tmp_path / "last.ckpt"
+    with pytest.raises(ConfigError, match="no such checkpoint"):
+        resolve_ckpt_path(str(tmp_path / "nope.ckpt"), tmp_path)
+
+
+def test_resume_config_differences_skip_expected_keys():
+    old = {"trainer": {"max_epochs": 1, "precision": "32-true"}, "paths": {"output_dir": "a"}}
+    new = {"trainer": {"max_epochs": 2, "precision": "16-mixed"}, "paths": {"output_dir": "b"}}
+    assert config_differences(old, new) == ["trainer.precision: '32-true' -> '16-mixed'"]
+
+
+def test_missing_object_set_is_a_clean_error(tmp_path):
+    with pytest.raises(ConfigError, match="scenegrasp generate objects"):
+        train_shapegrasp(_cfg(tmp_path / "run", tmp_path / "missing"))
+
+
+# -- W&B offline -------------------------------------------------------------------------------
+
+
+def test_wandb_logger_runs_offline_into_the_run_folder(object_root, tmp_path, monkeypatch):
+    for var in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR"):
+        monkeypatch.setenv(var, str(tmp_path / "wandb_home"))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    run_dir = tmp_path / "run"
+    summary = train_shapegrasp(
+        _cfg(run_dir, object_root, "logger=wandb", "trainer.max_epochs=1", "test=false")
+    )
+    assert summary["global_step"] == TINY_STEPS_PER_EPOCH
+    runs = list((run_dir / "wandb").glob("offline-run-*"))  # nothing synced: offline
+    assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
+    assert runs[0].name.endswith("-sg-" + stable_hash(str(run_dir.resolve()), 12))  # resumable id
+
+
+# -- DDP ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow  # two spawned processes on the CPU (gloo): ~30 s
+def test_ddp_spawn_on_two_cpu_processes(object_root, tmp_path):
+    run_dir = tmp_path / "run"
+    summary = train_shapegrasp(
+        _cfg(run_dir, object_root, "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2")
+    )
+    # each process takes half of the 8 training items: one step of 4 per epoch
+    assert summary["global_step"] == 2 and summary["epochs"] == 2
+    assert summary["last_checkpoint"] == "checkpoints/last.ckpt" and summary["best_score"] > 0
+    assert summary["test"]["test/chamfer"] > 0
+    assert [r["step"] for r in _csv_rows(run_dir) if r.get("train/loss")] == ["0", "1"]
+
+
+# -- every option composes ------------------------------------------------------------------
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (REPO_CONF / group).glob("*.yaml"))
+
+
+@pytest.mark.parametrize(
+    "override",
+    [f"{g}={o}" for g in ("experiment", "logger", "trainer", "debug", "callbacks")
+     for o in _options(g)],
+)  # fmt: skip
+def test_every_option_composes_into_valid_configs(tmp_path, override):
+    cfg = compose_config("train_shapegrasp", [override], output_dir=tmp_path)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert resolved["task_name"] == "train_shapegrasp"
+    ShapeGraspAEConfig(**resolved["model"]["model_config"])
+    ShapeGraspLossConfig(**resolved["loss"])
+    assert resolved["loss"]["max_width"] == resolved["model"]["model_config"]["max_width"]
+    assert resolved["trainer"]["_target_"] == "lightning.pytorch.Trainer"
+    for node in (resolved.get("logger") or {}).values():
+        assert node["save_dir"] == str(tmp_path)
+
+
+@pytest.mark.parametrize("logger", _options("logger"))
+def test_loggers_and_callbacks_instantiate(tmp_path, logger):
+    from scenegrasp.training.train import build_callbacks, build_loggers
+
+    cfg = compose_config("train_shapegrasp", [f"logger={logger}"], output_dir=tmp_path)
+    loggers = build_loggers(cfg.logger, tmp_path, None)  # no experiment is started yet
+    assert loggers and all(lg.save_dir == str(tmp_path) for lg in loggers)
+    wandb = [lg for lg in loggers if type(lg).__name__ == "WandbLogger"]
+    assert all(lg._offline for lg in wandb)  # offline unless WANDB_MODE / offline=false say so
+    names = {type(c).__name__ for c in build_callbacks(cfg.callbacks)}
+    assert {"ModelCheckpoint", "LearningRateMonitor", "TQDMProgressBar"} <= names
+
+
+def test_cli_lists_the_train_command(capsys):
+    assert cli.main(["train", "--help"]) == 0
+    assert "train shapegrasp" in capsys.readouterr().out
