@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import fields
 from pathlib import Path
 
@@ -33,19 +32,12 @@ REPO_CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
 @pytest.fixture(autouse=True)
-def _isolated(tmp_path, monkeypatch):
+def _isolated(tmp_path, monkeypatch, restore_logging):
     """Run in a temp folder (outputs/, data/ go there) and undo Hydra's logging set-up."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("SCENEGRASP_ROOT", raising=False)
     monkeypatch.delenv(CONFIG_DIR_ENV, raising=False)
-    root = logging.getLogger()
-    saved = (list(root.handlers), root.level)
     yield
-    for handler in root.handlers:
-        if handler not in saved[0]:
-            handler.close()
-    root.handlers[:] = saved[0]
-    root.setLevel(saved[1])
 
 
 # -- routing and help ------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -30,19 +30,13 @@ from scenegrasp.losses.shape_grasp import (
     masked_topk_mean,
     shape_grasp_loss,
 )
+from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
 
 G = PandaGripper()
 
 
-@dataclass
-class Out:
-    """Stand-in with the attributes of scenegrasp.models.shape_grasp_ae.ShapeGraspOutput."""
-
-    points: Tensor
-    grasp_logit: Tensor
-    width_logits: Tensor
-    baseline: Tensor
-    approach: Tensor
+# the decoder's own output type (its first five fields are what losses and metrics read)
+Out = ShapeGraspOutput
 
 
 def _unit(v: Tensor) -> Tensor:

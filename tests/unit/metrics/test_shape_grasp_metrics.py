@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 import torch
-from torch import Tensor
 
 from scenegrasp.metrics.shape_grasp import (
     CHAMFER_KEYS,
@@ -21,17 +19,10 @@ from scenegrasp.metrics.shape_grasp import (
     dense_grasp_stats,
     summarize_dense_grasps,
 )
+from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
 
-
-@dataclass
-class Out:
-    """Stand-in with the attributes of scenegrasp.models.shape_grasp_ae.ShapeGraspOutput."""
-
-    points: Tensor
-    grasp_logit: Tensor
-    width_logits: Tensor
-    baseline: Tensor
-    approach: Tensor
+# the decoder's own output type (its first five fields are what losses and metrics read)
+Out = ShapeGraspOutput
 
 
 def _logit(p: float) -> float:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import logging
 import shutil
 from collections import Counter
 from dataclasses import replace
@@ -40,18 +39,11 @@ TINY_STEPS_PER_EPOCH = 2  # 4 train instances x 2 scales, batch 4
 
 
 @pytest.fixture(autouse=True)
-def _quiet(monkeypatch):
+def _quiet(monkeypatch, restore_logging):
     """No stray env (W&B, root dir), and undo the logging set-up of CLI runs."""
     for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
         monkeypatch.delenv(var, raising=False)
-    root = logging.getLogger()
-    saved = (list(root.handlers), root.level)
     yield
-    for handler in root.handlers:
-        if handler not in saved[0]:
-            handler.close()
-    root.handlers[:] = saved[0]
-    root.setLevel(saved[1])
 
 
 @pytest.fixture(scope="module")
