@@ -239,3 +239,14 @@ def test_bench_decoder_task(tmp_path):
     (ratio,) = by_name["decoder/ratio_k2_over_k1"]
     assert ratio.value == pytest.approx(per_k[2] / per_k[1])
     assert "decoder/ratio_k10_over_k1" not in by_name  # K=10 was not measured
+
+
+def test_weight_major_output_layer_equals_linear():
+    from scenegrasp.models.components.shape_grasp_decoder import _weight_major_linear
+
+    layer = torch.nn.Linear(16, 40)
+    x = torch.randn(7, 16)
+    torch.testing.assert_close(_weight_major_linear(layer, x), layer(x))
+    x.requires_grad_(True)
+    _weight_major_linear(layer, x).sum().backward()
+    torch.testing.assert_close(x.grad, layer.weight.sum(0).expand(7, 16))

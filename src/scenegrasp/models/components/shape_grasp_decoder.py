@@ -233,7 +233,7 @@ class ShapeGraspDecoder(nn.Module):
             x = torch.cat((x, s), dim=-1)
         for layer in self.hidden:
             x = F.relu(layer(x))
-        raw = self.out(x).view(embedding.shape[0], self.n_points, self.channels)
+        raw = _weight_major_linear(self.out, x).reshape(embedding.shape[0], self.n_points, -1)
         baseline, approach = gram_schmidt(raw[..., 4:7], raw[..., 7:10])
         return ShapeGraspOutput(
             points=raw[..., 0:3],
@@ -243,3 +243,14 @@ class ShapeGraspDecoder(nn.Module):
             approach=approach,
             max_width=self.max_width,
         )
+
+
+def _weight_major_linear(layer: nn.Linear, x: Tensor) -> Tensor:
+    """``layer(x)`` computed as ``W @ x^T``: (B, in) -> (B, out).
+
+    The output layer is (N * 20) x 1024 = 40960 x 1024. For the few rows of a decode batch,
+    CPU GEMM kernels run ``x @ W^T`` up to 2-3x slower than ``W @ x^T`` (measured with one
+    thread: 10 objects 65 ms against 28 ms; one object 13 ms either way), which would undo the
+    point of decoding all objects of a scene in one batch. Same numbers, same parameters.
+    """
+    return torch.addmm(layer.bias.unsqueeze(1), layer.weight, x.transpose(0, 1)).transpose(0, 1)
