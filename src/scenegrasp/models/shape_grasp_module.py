@@ -34,7 +34,7 @@ import functools
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import lightning.pytorch as pl
 import torch
@@ -131,29 +131,34 @@ def _build(spec: Mapping[str, Any], first: Any) -> Any:
     return get_object(spec["_target_"])(first, **kwargs)
 
 
-def _model_config(value: ShapeGraspAEConfig | Mapping[str, Any] | None) -> ShapeGraspAEConfig:
-    if value is None:
-        return ShapeGraspAEConfig()
-    if isinstance(value, ShapeGraspAEConfig):
-        return value
-    fields = _plain(value)
-    known = {f.name for f in dataclasses.fields(ShapeGraspAEConfig)}
-    unknown = sorted(set(fields) - known)
-    if unknown:
-        raise ValueError(
-            f"model config has unknown fields {unknown}; ShapeGraspAEConfig takes {sorted(known)}"
-        )
-    return ShapeGraspAEConfig(**fields)
+_Config = TypeVar("_Config", ShapeGraspAEConfig, ShapeGraspLossConfig)
 
 
-def _loss_config(value: ShapeGraspLossConfig | Mapping[str, Any] | None) -> ShapeGraspLossConfig:
+def _config_from(
+    cls: type[_Config], value: _Config | Mapping[str, Any] | None, what: str
+) -> _Config:
+    """``cls`` from a config mapping (or as given); unknown fields are named in a ValueError."""
     if value is None:
-        return ShapeGraspLossConfig()
-    if isinstance(value, ShapeGraspLossConfig):
+        return cls()
+    if isinstance(value, cls):
         return value
     fields = _plain(value)
     fields.pop("_target_", None)
-    return ShapeGraspLossConfig(**fields)
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValueError(
+            f"{what} config has unknown fields {unknown}; {cls.__name__} takes {sorted(known)}"
+        )
+    return cls(**fields)
+
+
+def _model_config(value: ShapeGraspAEConfig | Mapping[str, Any] | None) -> ShapeGraspAEConfig:
+    return _config_from(ShapeGraspAEConfig, value, "model")
+
+
+def _loss_config(value: ShapeGraspLossConfig | Mapping[str, Any] | None) -> ShapeGraspLossConfig:
+    return _config_from(ShapeGraspLossConfig, value, "loss")
 
 
 # --------------------------------------------------------------------------------------------

@@ -48,7 +48,11 @@ def test_defaults_are_the_papers_adam_without_a_schedule():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"model_config": {**TINY, "bogus": 1}}, "unknown fields"),
+        ({"model_config": {**TINY, "bogus": 1}}, "model config has unknown fields"),
+        (
+            {"model_config": TINY, "loss_config": {"theta_chamfr": 0.003}},
+            r"loss config has unknown fields \['theta_chamfr'\]",
+        ),
         ({"model_config": TINY, "optimizer": {"lr": 1e-3}}, "_target_"),
         ({"model_config": TINY, "scheduler_interval": "batch"}, "scheduler_interval"),
         ({"model_config": TINY, "loss_config": {"n_width_bins": 8}}, "n_width_bins"),
