@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import ConfigError
 from scenegrasp.utils.bench import BenchRecord, machine_settings
+from scenegrasp.utils.io import write_resolved_config
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +128,7 @@ def run_check_labels(cfg: DictConfig) -> list[dict[str, Any]]:
     )
     out_dir = Path(str(cfg.out_dir))
     md, js = write_report(rows, out_dir)
+    write_resolved_config(cfg, out_dir / "config.yaml")  # beside the results, wherever they go
     print(format_markdown(rows))
     log.info("wrote %s and %s", md, js)
     return rows
