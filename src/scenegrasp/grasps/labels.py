@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from scenegrasp.utils.io import atomic_path
 
 LABEL_FORMAT_VERSION = 1
 
@@ -71,29 +72,21 @@ class GraspLabels:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write atomically (temp file in the same folder, then rename)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"format_version": LABEL_FORMAT_VERSION, **self.meta}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(
-                    fh,
-                    points=self.points.astype(np.float32),
-                    normals=self.normals.astype(np.float32),
-                    success=self.success.astype(bool),
-                    approach=self.approach.astype(np.float32),
-                    baseline=self.baseline.astype(np.float32),
-                    width=self.width.astype(np.float32),
-                    width_bin=self.width_bin.astype(np.int8),
-                    free_angles=self.free_angles.astype(np.int16),
-                    scale=np.float64(self.scale),
-                    meta=np.array(json.dumps(meta)),
-                )
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(
+                fh,
+                points=self.points.astype(np.float32),
+                normals=self.normals.astype(np.float32),
+                success=self.success.astype(bool),
+                approach=self.approach.astype(np.float32),
+                baseline=self.baseline.astype(np.float32),
+                width=self.width.astype(np.float32),
+                width_bin=self.width_bin.astype(np.int8),
+                free_angles=self.free_angles.astype(np.int16),
+                scale=np.float64(self.scale),
+                meta=np.array(json.dumps(meta)),
+            )
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> GraspLabels:

@@ -55,6 +55,7 @@ from scipy.spatial.transform import Rotation
 
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
+from scenegrasp.utils.io import write_text_atomic
 
 __all__ = [
     "GraspOutcome",
@@ -273,15 +274,7 @@ def _write_hulls_obj(path: Path, hulls: Sequence[tuple[np.ndarray, np.ndarray]])
         lines.extend(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in v)
         lines.extend(f"f {a + offset} {b + offset} {c + offset}" for a, b, c in f)
         offset += len(v)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".obj")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write("\n".join(lines) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def _read_hulls_obj(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:

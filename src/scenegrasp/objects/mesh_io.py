@@ -24,7 +24,6 @@ from __future__ import annotations
 import logging
 import os
 import re
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +39,7 @@ from scenegrasp.objects.categories import (
     Category,
     get_category,
 )
+from scenegrasp.utils.io import write_text_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -644,17 +644,4 @@ def write_obj_models_model(
     text = trimesh.exchange.obj.export_obj(
         plain, include_normals=False, include_color=False, include_texture=False, digits=10
     )
-    out_dir = Path(root) / split / synset_dir / model_id
-    out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / "model.obj"
-    fd, tmp_name = tempfile.mkstemp(prefix=".model.", suffix=".obj.tmp", dir=out_dir)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp_name, target)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
-    return target
+    return write_text_atomic(Path(root) / split / synset_dir / model_id / "model.obj", text)

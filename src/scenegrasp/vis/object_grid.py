@@ -10,7 +10,6 @@ no pyplot state) at an exact pixel size, see :func:`grid_image_size`, and writte
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from scenegrasp.objects.categories import (
     get_category,
 )
 from scenegrasp.objects.object_set import ObjectSet
+from scenegrasp.utils.io import atomic_path
 from scenegrasp.vis.render import (
     DEFAULT_MESH_COLOR,
     GRASP_FAIL_COLOR,
@@ -261,15 +261,8 @@ def write_object_grid(
     )  # fmt: skip
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI, facecolor="white")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI, facecolor="white")
     return path
 
 
