@@ -13,14 +13,17 @@ overrides grammar) and makes ``${hydra:...}`` interpolations resolvable, for tes
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any, TypeVar
 
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 CONFIG_DIR_ENV = "SCENEGRASP_CONFIG_DIR"
 HYDRA_VERSION_BASE = "1.3"
+_T = TypeVar("_T")
 
 
 class ScenegraspError(Exception):
@@ -110,3 +113,27 @@ def compose_config(
         with open_dict(cfg):
             del cfg["hydra"]
     return cfg
+
+
+def dataclass_from_config(cls: type[_T], value: Any, what: str) -> _T:
+    """``cls(**value)`` from a config mapping (a DictConfig too), or ``value`` if already a ``cls``.
+
+    ``None`` gives the defaults, a ``_target_`` key is ignored, and unknown keys (config typos)
+    raise a :class:`ConfigError` naming them and the valid ones, instead of a ``TypeError``.
+    """
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, DictConfig):
+        value = OmegaConf.to_container(value, resolve=True)
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{what} must be a mapping of {cls.__name__} fields, got {value!r}")
+    fields = {str(k): v for k, v in value.items() if k != "_target_"}
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ConfigError(
+            f"{what} config has unknown fields {unknown}; {cls.__name__} takes {sorted(known)}"
+        )
+    return cls(**fields)

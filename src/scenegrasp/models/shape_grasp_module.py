@@ -34,7 +34,7 @@ import functools
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
@@ -42,6 +42,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 
 import scenegrasp
+from scenegrasp.config import dataclass_from_config
 from scenegrasp.losses.shape_grasp import ShapeGraspLossConfig, shape_grasp_loss
 from scenegrasp.metrics.shape_grasp import ShapeGraspMetric
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
@@ -131,34 +132,12 @@ def _build(spec: Mapping[str, Any], first: Any) -> Any:
     return get_object(spec["_target_"])(first, **kwargs)
 
 
-_Config = TypeVar("_Config", ShapeGraspAEConfig, ShapeGraspLossConfig)
-
-
-def _config_from(
-    cls: type[_Config], value: _Config | Mapping[str, Any] | None, what: str
-) -> _Config:
-    """``cls`` from a config mapping (or as given); unknown fields are named in a ValueError."""
-    if value is None:
-        return cls()
-    if isinstance(value, cls):
-        return value
-    fields = _plain(value)
-    fields.pop("_target_", None)
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(fields) - known)
-    if unknown:
-        raise ValueError(
-            f"{what} config has unknown fields {unknown}; {cls.__name__} takes {sorted(known)}"
-        )
-    return cls(**fields)
-
-
 def _model_config(value: ShapeGraspAEConfig | Mapping[str, Any] | None) -> ShapeGraspAEConfig:
-    return _config_from(ShapeGraspAEConfig, value, "model")
+    return dataclass_from_config(ShapeGraspAEConfig, value, "model")
 
 
 def _loss_config(value: ShapeGraspLossConfig | Mapping[str, Any] | None) -> ShapeGraspLossConfig:
-    return _config_from(ShapeGraspLossConfig, value, "loss")
+    return dataclass_from_config(ShapeGraspLossConfig, value, "loss")
 
 
 # --------------------------------------------------------------------------------------------

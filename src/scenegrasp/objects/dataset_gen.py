@@ -39,23 +39,19 @@ if any instance failed.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import multiprocessing as mp
 import multiprocessing.connection
-import os
 import shutil
-import socket
 import sys
 import time
 import traceback
 import zlib
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -79,25 +75,18 @@ from scenegrasp.utils.io import (
     write_json_atomic,
     write_resolved_config,
 )
+from scenegrasp.utils.jobs import out_dir_lock, thread_limits, utc_now, worker_count
 
 log = logging.getLogger(__name__)
 
 MANIFEST_FORMAT_VERSION = 1
 MANIFEST_KIND = "scenegrasp.object_set"
 MANIFEST_NAME = "manifest.json"
-LOCK_NAME = ".lock"
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 SCALE_DISTRIBUTIONS: tuple[str, ...] = ("uniform", "stratified", "loguniform")
 # The scales are drawn from np.random.default_rng([seed, SCALE_STREAM]): derived from the
 # instance seed, but not the same stream as the one the shape generator draws from.
 SCALE_STREAM = 1
-_THREAD_ENV_VARS = (
-    "OMP_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "NUMEXPR_NUM_THREADS",
-    "VECLIB_MAXIMUM_THREADS",
-)
 
 
 class DatasetGenerationError(ScenegraspError):
@@ -419,24 +408,6 @@ def _crashed_item(task: InstanceTask, exitcode: int | None, seconds: float) -> d
     return item
 
 
-@contextlib.contextmanager
-def _thread_limits(threads: int | None) -> Iterator[None]:
-    """Set the BLAS/OpenMP thread variables while worker processes are started (they inherit)."""
-    if not threads:
-        yield
-        return
-    saved = {k: os.environ.get(k) for k in _THREAD_ENV_VARS}
-    os.environ.update({k: str(threads) for k in _THREAD_ENV_VARS})
-    try:
-        yield
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-
-
 def _run_serial(
     tasks: Sequence[InstanceTask], init_args: tuple[Any, ...], on_result: Callable[[dict], None]
 ) -> None:
@@ -539,50 +510,6 @@ def _run_isolated(
 # --------------------------------------------------------------------------------------------
 # Out-dir bookkeeping
 # --------------------------------------------------------------------------------------------
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-@contextlib.contextmanager
-def _out_dir_lock(out_dir: Path) -> Iterator[None]:
-    """Refuse to run two jobs on one out_dir at once (a stale lock of a dead process is taken)."""
-    lock = out_dir / LOCK_NAME
-    host = socket.gethostname()
-    for _ in range(2):
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            try:
-                owner = read_json(lock)
-            except (OSError, ValueError):
-                owner = {}
-            pid, owner_host = owner.get("pid"), owner.get("host")
-            if owner_host == host and isinstance(pid, int) and not _pid_alive(pid):
-                lock.unlink(missing_ok=True)  # stale: its process is gone
-                continue
-            raise ConfigError(
-                f"{out_dir} is in use by another scenegrasp job (pid {pid} on {owner_host}); "
-                f"if that job is no longer running, delete {lock}"
-            ) from None
-        with os.fdopen(fd, "w") as fh:
-            fh.write(f'{{"pid": {os.getpid()}, "host": "{host}", "started": "{_now()}"}}\n')
-        break
-    try:
-        yield
-    finally:
-        lock.unlink(missing_ok=True)
 
 
 def _verify_item(out_dir: Path, item: Mapping[str, Any], task: InstanceTask) -> bool:
@@ -696,7 +623,7 @@ class _Manifest:
         self.hashed = hashed
         self.order = {t.instance_id: i for i, t in enumerate(tasks)}
         self.items: dict[str, dict[str, Any]] = {}
-        self.created = _now()
+        self.created = utc_now()
 
     def add(self, item: dict[str, Any]) -> None:
         self.items[item["instance_id"]] = item
@@ -718,7 +645,7 @@ class _Manifest:
                 "config_hash": self.config_hash,
                 "config": self.hashed,
                 "created": self.created,
-                "updated": _now(),
+                "updated": utc_now(),
                 "summary": self.summary(),
                 "items": items,
             },
@@ -782,19 +709,6 @@ def _write_preview(
 # --------------------------------------------------------------------------------------------
 
 
-def _worker_count(value: Any) -> int:
-    if value is None:
-        try:
-            return len(os.sched_getaffinity(0))
-        except AttributeError:
-            return os.cpu_count() or 1
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ConfigError(
-            f"workers must be null (all CPUs), 0 (in-process) or positive, got {value!r}"
-        )
-    return value
-
-
 def generate_object_set(cfg: DictConfig, backend: Backend | None = None) -> Path:
     """Generate (or resume) the object set described by ``cfg``; returns ``out_dir``.
 
@@ -817,7 +731,7 @@ def generate_object_set(cfg: DictConfig, backend: Backend | None = None) -> Path
     hashed = hashed_config(cfg)
     config_hash = stable_hash(hashed)
     tasks = plan_instances(hashed["objects"], hashed["label_distractors"])
-    workers = _worker_count(cfg.get("workers"))
+    workers = worker_count(cfg.get("workers"))
     start_method = cfg.get("start_method", "spawn")
     if start_method not in mp.get_all_start_methods():
         raise ConfigError(
@@ -830,7 +744,7 @@ def generate_object_set(cfg: DictConfig, backend: Backend | None = None) -> Path
     tasks = [dataclasses.replace(t, meta={"config_hash": config_hash}) for t in tasks]
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    with _out_dir_lock(out_dir):
+    with out_dir_lock(out_dir):
         previous = _load_previous(out_dir, config_hash, hashed, bool(cfg.get("overwrite", False)))
         manifest = _Manifest(out_dir, config_hash, hashed, tasks)
         write_resolved_config(cfg, out_dir / "config.yaml")
@@ -920,7 +834,7 @@ def _generate(
             return
         ctx = mp.get_context(start_method)
         n = min(workers, len(todo))
-        with _thread_limits(cfg.get("threads_per_worker")):
+        with thread_limits(cfg.get("threads_per_worker")):
             left = _run_pool(todo, n, ctx, init_args, on_result)
             if left:
                 log.warning(

@@ -1,4 +1,4 @@
-"""A tiny real object set for the data tests, built once per session (about a second).
+"""A tiny real object set for the unit tests, built once per session (about a second).
 
 Layout as ``scenegrasp generate objects`` writes it: procedural mugs and cans, labelled by the
 real labeller (128 points, coarse settings) at two scales each. Train has 2 instances per

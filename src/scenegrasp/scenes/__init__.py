@@ -1,0 +1,1 @@
+"""Synthetic table-top scenes: layout, rendering, sensor noise, scene grasps, and the generator job."""
