@@ -90,9 +90,10 @@ class NocsInstance:
             if t.shape != (3,) or not np.all(np.isfinite(t)):
                 raise ValueError(f"instance {self.inst_id}: translation must be 3 finite numbers")
             self.translation = t
-            if not (np.isfinite(self.scale) and self.scale > 0):  # type: ignore[arg-type]
+            scale = float(self.scale)  # type: ignore[arg-type]
+            if not (np.isfinite(scale) and scale > 0):
                 raise ValueError(f"instance {self.inst_id}: scale must be > 0, got {self.scale}")
-            self.scale = float(self.scale)  # type: ignore[arg-type]
+            self.scale = scale
         if self.size is not None:
             size = np.asarray(self.size, dtype=np.float64).reshape(-1)
             if size.shape != (3,) or not np.all(size > 0):
@@ -113,7 +114,7 @@ class NocsInstance:
             raise ValueError(f"instance {self.inst_id} ({self.model_id}) has no pose")
         out = np.eye(4)
         out[:3, :3] = self.scale * self.rotation  # type: ignore[operator]
-        out[:3, 3] = self.translation  # type: ignore[assignment]
+        out[:3, 3] = self.translation
         return out
 
     def to_camera(self, canonical_points: np.ndarray) -> np.ndarray:

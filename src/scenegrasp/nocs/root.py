@@ -1,0 +1,423 @@
+"""A split of a NOCS-layout root (NOCS CAMERA, NOCS REAL, or our scenes) as an indexed dataset.
+
+Layouts (``split`` is the split folder relative to ``root``)::
+
+    <root>/CAMERA/{train,val}/<5-digit scene>/<4-digit idx>_*        flavour "camera"
+    <root>/Real/{train,test}/scene_<n>/<4-digit idx>_*               flavour "real"
+    <root>/{train,val,test}/<scene>/<idx>_*  (+ _label.json)         flavour "ours"
+    <root>/obj_models/{train,val}/<synset>/<model_id>/model.obj      unit-diagonal models
+    <root>/obj_models/real_{train,test}/<name>.obj + <name>.txt       REAL models + bbox dims (m)
+
+The per-frame files are described in :mod:`scenegrasp.nocs.io`. Frames are indexed by globbing
+``<root>/<split>/*/*_color.png``; frame ids are ``<split>/<scene>/<idx>``, sorted as strings.
+
+Flavour ``"auto"``: ``"ours"`` when the split holds ``_label.json`` files, ``"real"`` when the
+split's first folder is ``Real``/``real``, else ``"camera"``. Intrinsics default by flavour
+(:data:`CAMERA_INTRINSICS`, :data:`REAL_INTRINSICS`; ours: the label file's), an explicit
+``intrinsics`` replaces the default (the label file still wins for ours).
+
+Labels: NOCS ships no poses, so (``recover_poses=True``) every instance without a pose, except
+distractors (class 0: their NOCS maps carry no canonical frame), gets one from
+:func:`scenegrasp.nocs.pose_recovery.recover_instance_pose`:
+
+* REAL: the scale is known, ``norm(bbox dims)`` of ``obj_models/real_*/<name>.txt``, and held
+  fixed in the fit; ``size = dims / norm(dims)``;
+* otherwise the fitted scale is the metric scale (coords are unit-diagonal); ``size`` is the
+  canonical mesh's extents when ``obj_models`` has the model, else ``2 max |coord|`` per axis
+  over the inlier pixels (a lower bound).
+
+An instance whose pose cannot be recovered (e.g. fully occluded: NOCS lists such objects) stays
+without pose, with the reason in ``extra["pose_error"]``; recovered ones carry
+``extra["pose_fit"] = {"rmse", "inliers", "points"}``. RANSAC is seeded per frame id, so a frame
+reads the same every time.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+import zlib
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from scenegrasp.config import ScenegraspError
+from scenegrasp.nocs.frame import NocsFrame, NocsInstance
+from scenegrasp.nocs.io import FRAME_SUFFIXES, NocsFormatError, frame_files, read_frame
+from scenegrasp.nocs.pose_recovery import (
+    PoseRecoveryError,
+    coord_extent_size,
+    instance_points,
+    recover_instance_pose,
+)
+from scenegrasp.objects.categories import get_category
+from scenegrasp.objects.mesh_io import ModelRecord, NocsObjModels
+
+__all__ = [
+    "CAMERA_INTRINSICS",
+    "FLAVOURS",
+    "REAL_INTRINSICS",
+    "ModelLibrary",
+    "NocsRoot",
+    "default_intrinsics",
+]
+
+logger = logging.getLogger(__name__)
+
+#: NOCS CAMERA (synthetic) pinhole K.
+CAMERA_INTRINSICS = np.array([[577.5, 0.0, 319.5], [0.0, 577.5, 239.5], [0.0, 0.0, 1.0]])
+#: NOCS REAL (Structure sensor) pinhole K.
+REAL_INTRINSICS = np.array([[591.0125, 0.0, 322.525], [0.0, 590.16775, 244.11084], [0.0, 0.0, 1.0]])
+FLAVOURS = ("camera", "real", "ours")
+_REQUIRED = ("depth", "mask", "meta")
+_COLOR_SUFFIX = FRAME_SUFFIXES["color"]
+
+
+def default_intrinsics(flavour: str) -> np.ndarray | None:
+    """(3, 3) K of a flavour; ``None`` for ``"ours"`` (the label files hold it)."""
+    if flavour not in FLAVOURS:
+        raise ValueError(f"unknown flavour {flavour!r}; use one of {', '.join(FLAVOURS)}")
+    if flavour == "camera":
+        return CAMERA_INTRINSICS.copy()
+    if flavour == "real":
+        return REAL_INTRINSICS.copy()
+    return None
+
+
+class ModelLibrary:
+    """The obj_models of a root, looked up by instance, with cached meshes and extents.
+
+    Args:
+        obj_models: the reader of the obj_models folder.
+        cache_size: how many canonical meshes the LRU cache keeps.
+    """
+
+    def __init__(self, obj_models: NocsObjModels, cache_size: int = 64) -> None:
+        self.obj_models = obj_models
+        self.cache_size = cache_size
+        self._records: dict[tuple[str | None, str], ModelRecord] | None = None
+        self._extents: dict[ModelRecord, np.ndarray | None] = {}
+        self.mesh = functools.lru_cache(maxsize=cache_size)(self._load_mesh)
+
+    # The LRU wrapper cannot be pickled (DataLoader workers started with "spawn" pickle the
+    # dataset): it is left out and rebuilt empty.
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["mesh"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.mesh = functools.lru_cache(maxsize=self.cache_size)(self._load_mesh)
+
+    def _index(self) -> dict[tuple[str | None, str], ModelRecord]:
+        if self._records is None:
+            records: dict[tuple[str | None, str], ModelRecord] = {}
+            for split in self.obj_models.splits():
+                for rec in self.obj_models.instances(split):
+                    records.setdefault((rec.synset, rec.model_id), rec)
+            self._records = records
+        return self._records
+
+    def record(self, inst: NocsInstance) -> ModelRecord | None:
+        """The model of an instance (synset + model id, or the REAL name), or ``None``."""
+        return self._index().get((inst.synset, inst.model_id))
+
+    def _load_mesh(self, record: ModelRecord) -> trimesh.Trimesh:
+        # No repair: ShapeNet meshes are often open, and sampling/extents need no volume.
+        return self.obj_models.load(record, repair=False).mesh
+
+    def extents(self, record: ModelRecord) -> np.ndarray | None:
+        """(3,) canonical (unit-diagonal) tight-box extents of a model; ``None`` (logged once)
+        when its mesh cannot be read."""
+        if record not in self._extents:
+            try:
+                ext = np.asarray(self.mesh(record).extents, dtype=np.float64)
+            except (OSError, ValueError) as exc:  # MeshError is a ValueError
+                logger.warning("%s; sizes of its instances come from the NOCS maps", exc)
+                ext = None
+            self._extents[record] = ext
+        ext = self._extents[record]
+        return None if ext is None else ext.copy()
+
+    @staticmethod
+    def real_scale_size(record: ModelRecord) -> tuple[float, np.ndarray] | None:
+        """REAL model: (metric scale = norm(bbox dims), size = dims / norm); else ``None``."""
+        if record.bbox_dims is None:
+            return None
+        dims = np.asarray(record.bbox_dims, dtype=np.float64)
+        norm = float(np.linalg.norm(dims))
+        return norm, dims / norm
+
+
+def _detect_flavour(split: str, has_labels: bool) -> str:
+    if has_labels:
+        return "ours"
+    first = Path(split).parts[0].lower() if Path(split).parts else ""
+    return "real" if first == "real" else "camera"
+
+
+class NocsRoot:
+    """One split of a NOCS-layout root; ``root[i]`` reads frame ``i`` (and recovers poses).
+
+    Args:
+        root: the dataset root.
+        split: split folder relative to ``root``: ``"CAMERA/train"``, ``"Real/test"``,
+            ``"train"`` ...
+        flavour: ``"camera"``, ``"real"``, ``"ours"`` or ``"auto"`` (see the module docstring).
+        obj_models: obj_models folder (or a :class:`NocsObjModels`); default
+            ``<root>/obj_models`` if it exists. Needed for REAL scales, mesh sizes and
+            :meth:`load_canonical_points`.
+        intrinsics: (3, 3) K replacing the flavour's default (ours: used only for frames
+            without a label file).
+        recover_poses: recover the poses of instances that have none.
+        categories: category names whose instances carry labels; instances of other categories
+            stay in the frame without pose and with ``extra["ignored"] = True``. ``None``: all.
+        max_frames: keep only the first ``max_frames`` frames (in sorted order).
+        seed: base seed of the per-frame RANSAC generators.
+        ransac_iterations, inlier_threshold_m, min_pixels: pose-recovery settings.
+        mesh_cache_size: meshes kept by the LRU cache.
+
+    Raises:
+        NocsFormatError: the split folder is missing or holds no frame, or a frame misses its
+            depth, mask or meta file (the message names the missing file).
+        ValueError: unknown flavour or category, or ``max_frames < 1``.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike[str],
+        split: str,
+        *,
+        flavour: str = "auto",
+        obj_models: str | os.PathLike[str] | NocsObjModels | None = None,
+        intrinsics: np.ndarray | None = None,
+        recover_poses: bool = True,
+        categories: Sequence[str] | None = None,
+        max_frames: int | None = None,
+        seed: int = 0,
+        ransac_iterations: int = 200,
+        inlier_threshold_m: float = 0.01,
+        min_pixels: int = 10,
+        mesh_cache_size: int = 64,
+    ) -> None:
+        if flavour not in ("auto", *FLAVOURS):
+            raise ValueError(f"unknown flavour {flavour!r}; use auto, {', '.join(FLAVOURS)}")
+        if max_frames is not None and max_frames < 1:
+            raise ValueError(f"max_frames must be >= 1 or None, got {max_frames}")
+        self.root = Path(root)
+        self.split = Path(split).as_posix().strip("/")
+        self.split_dir = self.root / self.split
+        self.recover_poses = recover_poses
+        self.categories = (
+            None if categories is None else frozenset(get_category(c).name for c in categories)
+        )
+        self.seed = int(seed)
+        self.ransac_iterations = ransac_iterations
+        self.inlier_threshold_m = inlier_threshold_m
+        self.min_pixels = min_pixels
+        self._prefixes, has_labels = self._build_index(max_frames)
+        self.frame_ids: list[str] = [
+            f"{self.split}/{p.parent.name}/{p.name}" for p in self._prefixes
+        ]
+        self.flavour: str = (
+            _detect_flavour(self.split, has_labels) if flavour == "auto" else flavour
+        )
+        self.intrinsics: np.ndarray | None = (
+            np.asarray(intrinsics, dtype=np.float64)
+            if intrinsics is not None
+            else default_intrinsics(self.flavour)
+        )
+        self.models = self._open_models(obj_models, mesh_cache_size)
+
+    # ---------------------------------------------------------------------------- index
+
+    def _build_index(self, max_frames: int | None) -> tuple[list[Path], bool]:
+        pattern = f"{self.split_dir}/*/*{_COLOR_SUFFIX}"
+        if not self.split_dir.is_dir():
+            present = sorted(p.name for p in self.root.iterdir()) if self.root.is_dir() else []
+            raise NocsFormatError(
+                f"split folder {self.split_dir} not found (looked for {pattern}); "
+                f"{self.root} holds: {', '.join(present) or 'nothing (or does not exist)'}"
+            )
+        colors = sorted(self.split_dir.glob(f"*/*{_COLOR_SUFFIX}"))
+        if not colors:
+            raise NocsFormatError(
+                f"{self.split_dir}: no frames found (looked for {pattern}, i.e. "
+                f"<scene>/<idx>{_COLOR_SUFFIX})"
+            )
+        if max_frames is not None:
+            colors = colors[:max_frames]
+        listings: dict[Path, set[str]] = {}
+        prefixes = []
+        for color in colors:
+            scene = color.parent
+            if scene not in listings:
+                listings[scene] = set(os.listdir(scene))
+            prefix = color.with_name(color.name[: -len(_COLOR_SUFFIX)])
+            files = frame_files(prefix)
+            for kind in _REQUIRED:
+                if files[kind].name not in listings[scene]:
+                    raise NocsFormatError(
+                        f"{files[kind]}: missing ({kind} file of frame "
+                        f"{self.split}/{scene.name}/{prefix.name}, whose color image exists)"
+                    )
+            prefixes.append(prefix)
+        label_suffix = FRAME_SUFFIXES["label"]
+        has_labels = any(n.endswith(label_suffix) for names in listings.values() for n in names)
+        return prefixes, has_labels
+
+    def _open_models(
+        self, obj_models: str | os.PathLike[str] | NocsObjModels | None, cache_size: int
+    ) -> ModelLibrary | None:
+        if isinstance(obj_models, NocsObjModels):
+            return ModelLibrary(obj_models, cache_size)
+        if obj_models is None:
+            default = self.root / "obj_models"
+            if not default.is_dir():
+                return None
+            obj_models = default
+        return ModelLibrary(NocsObjModels(obj_models), cache_size)
+
+    def __len__(self) -> int:
+        return len(self._prefixes)
+
+    def __repr__(self) -> str:
+        return (
+            f"NocsRoot({str(self.root)!r}, {self.split!r}, flavour={self.flavour!r}, "
+            f"{len(self)} frames)"
+        )
+
+    def prefix(self, i: int) -> Path:
+        """The file prefix ``<root>/<split>/<scene>/<idx>`` of frame ``i``."""
+        return self._prefixes[i]
+
+    # ---------------------------------------------------------------------------- frames
+
+    def __getitem__(self, i: int) -> NocsFrame:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"frame index {i} out of range for {len(self)} frames")
+        i = i % len(self)
+        frame = read_frame(
+            self._prefixes[i], intrinsics=self.intrinsics, frame_id=self.frame_ids[i]
+        )
+        rng = np.random.default_rng([self.seed, zlib.crc32(self.frame_ids[i].encode())])
+        frame.instances = [self._labelled(frame, inst, rng) for inst in frame.instances]
+        return frame
+
+    def _record(self, inst: NocsInstance) -> ModelRecord | None:
+        return self.models.record(inst) if self.models is not None else None
+
+    def _labelled(
+        self, frame: NocsFrame, inst: NocsInstance, rng: np.random.Generator
+    ) -> NocsInstance:
+        """The instance with its labels: as read, recovered, or stripped (other categories)."""
+        if self.categories is not None and inst.category not in self.categories:
+            return replace(
+                inst,
+                rotation=None,
+                translation=None,
+                scale=None,
+                size=None,
+                extra={**inst.extra, "ignored": True},
+            )
+        record = self._record(inst)
+        known = ModelLibrary.real_scale_size(record) if record is not None else None
+        if inst.has_pose:
+            if inst.size is None:
+                return replace(inst, size=self._size(frame, inst, record, known, None))
+            return inst
+        if not self.recover_poses or inst.class_id == 0:
+            return inst
+        try:
+            fit = recover_instance_pose(
+                frame,
+                inst.inst_id,
+                rng,
+                iterations=self.ransac_iterations,
+                inlier_threshold_m=self.inlier_threshold_m,
+                known_scale=known[0] if known is not None else None,
+                min_pixels=self.min_pixels,
+            )
+        except PoseRecoveryError as exc:
+            logger.debug("%s", exc)
+            return replace(inst, extra={**inst.extra, "pose_error": str(exc)})
+        return replace(
+            inst,
+            rotation=fit.rotation,
+            translation=fit.translation,
+            scale=fit.scale,
+            size=self._size(frame, inst, record, known, fit.inliers),
+            extra={
+                **inst.extra,
+                "pose_fit": {
+                    "rmse": fit.rmse,
+                    "inliers": fit.num_inliers,
+                    "points": len(fit.inliers),
+                },
+            },
+        )
+
+    def _size(
+        self,
+        frame: NocsFrame,
+        inst: NocsInstance,
+        record: ModelRecord | None,
+        known: tuple[float, np.ndarray] | None,
+        inliers: np.ndarray | None,
+    ) -> np.ndarray | None:
+        """Canonical extents: REAL bbox, else mesh extents, else from the visible coords."""
+        if known is not None:
+            return known[1]
+        if record is not None and not record.is_real and self.models is not None:
+            extents = self.models.extents(record)
+            if extents is not None:
+                return extents
+        try:
+            coord, _, _ = instance_points(frame, inst.inst_id, 1)
+        except PoseRecoveryError:
+            return None
+        if inliers is not None and len(inliers) == len(coord):
+            coord = coord[inliers]
+        return coord_extent_size(coord)
+
+    # ---------------------------------------------------------------------------- models
+
+    def load_canonical_points(
+        self, inst: NocsInstance, n: int, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        """Sample ``n`` points uniformly on the surface of an instance's canonical mesh.
+
+        Args:
+            inst: an instance of one of this root's frames.
+            n: number of points (>= 1).
+            rng: generator for the sampling; ``None``: seed 0 (reproducible).
+
+        Returns:
+            (n, 3) float64 canonical (unit-diagonal, centred) coordinates.
+
+        Raises:
+            ScenegraspError: no obj_models folder, or it has no model for the instance.
+        """
+        if n < 1:
+            raise ValueError(f"number of points must be >= 1, got {n}")
+        if self.models is None:
+            raise ScenegraspError(
+                f"{self.root}: no obj_models folder (pass obj_models=) to load the mesh of "
+                f"instance {inst.inst_id} ({inst.model_id})"
+            )
+        record = self.models.record(inst)
+        if record is None:
+            raise ScenegraspError(
+                f"{self.models.obj_models.root}: no model for instance {inst.inst_id} "
+                f"(synset {inst.synset}, model {inst.model_id})"
+            )
+        mesh = self.models.mesh(record)
+        seed: Any = rng if rng is not None else np.random.default_rng(0)
+        points, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+        return np.asarray(points, dtype=np.float64)
