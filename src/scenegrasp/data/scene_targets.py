@@ -1,0 +1,548 @@
+"""Stage-2 training targets of one frame (REFERENCE section 5, CenterSnap's layout), in numpy.
+
+:func:`make_scene_targets` turns one :class:`~scenegrasp.nocs.frame.NocsFrame` into what the
+scene network is trained against::
+
+    heatmap        (H, W)        float32  per instance a Gaussian, max over instances
+    segmentation   (H, W)        int64    NOCS class id 0..6 per pixel
+    depth          (H, W)        float32  target depth (m): depth_clean if the frame has one
+    embedding      (E, h, w)     float32  stage-1 embedding of the cell's owner, 0 elsewhere
+    pose           (13, h, w)    float32  R (9, row-major) + t (3, m) + scale (1, m), 0 elsewhere
+    field_mask     (h, w)        bool     cells with an owner (pose targets valid)
+    embedding_mask (h, w)        bool     owned cells whose owner has an embedding
+    field_heatmap  (h, w)        float32  ``heatmap`` at the cells' sample pixels
+    instance_map   (h, w)        int16    owner's row in the instance table, -1 elsewhere
+    instances      InstanceTable          padded ground-truth table of ``max_instances`` rows
+
+with ``h, w = H / stride, W / stride``. Decisions, and why:
+
+* **Which instances get targets.** Classes 1..6 (and distractors, class 0, only with
+  ``include_distractors``) with at least ``min_pixels`` visible mask pixels. Every such instance
+  needs a pose: without one it is a ``ValueError`` naming the frame and the instance
+  (``unposed="error"``, the default), or it gets no targets (``unposed="ignore"``: NOCS lists
+  objects whose pose recovery fails, see :mod:`scenegrasp.nocs.root`). NaN in a used pose is
+  always an error. Instances below ``min_pixels`` are skipped silently, pose or not: no heatmap,
+  fields or table row. Instances a reader marked ``extra["ignored"]`` (categories left out of
+  ``NocsRoot(categories=...)``) are background everywhere, like distractors. Mask ids that no
+  instance claims are background.
+* **Segmentation** labels the pixels of every class-1..6 instance that is not ``ignored``,
+  however small or pose-less (a sliver of a mug is still mug pixels); distractors are class 0
+  always (7 classes).
+* **Heatmap.** Centre = the exact mean (u, v) of the instance's mask pixels (CenterSnap floors
+  it, a half-pixel bias), covariance = ``heatmap_cov_factor`` x the mask pixels' covariance
+  (``np.cov``, unbiased), eigenvalues floored at :data:`MIN_VARIANCE` (1 px^2) so that thin masks
+  stay renderable. Each instance's Gaussian is normalised so that its maximum over the pixel
+  grid is exactly 1 (as the public code does; the detector's threshold then sees a full peak),
+  and the heatmap is the max over instances. The Gaussian is evaluated within 6 marginal
+  standard deviations of its centre and is 0 beyond (there it is below 2e-8).
+* **Stride cells.** Cell ``(i, j)`` covers pixels ``[i s, (i + 1) s) x [j s, (j + 1) s)`` and
+  samples its centre pixel ``(i s + s // 2, j s + s // 2)`` (row, column): inference reads the
+  cell ``(v // s, u // s)`` of a heatmap peak at pixel ``(u, v)``, and the centre pixel is the
+  pixel of the block nearest to every pixel of it (at most ``s / 2`` per axis; the public code's
+  ``[::s, ::s]`` takes the top-left pixel, up to ``s - 1`` away). A majority vote over the block
+  was not chosen: with heatmap ownership there is no mask to vote with, and ties need a rule.
+  ``H`` and ``W`` must be multiples of the stride (``ValueError`` otherwise, not a silent ceil):
+  how the network pads a non-multiple is its own business, and NOCS frames are 640 x 480.
+* **Ownership** (``ownership``). ``"heatmap"`` (default, the public code): a cell belongs to the
+  instance whose Gaussian is highest at its sample pixel, where that value is at least
+  ``field_threshold`` (0.3, the public loss's gate): the fields are defined wherever the loss
+  looks, also where an instance's Gaussian reaches over background or a neighbour. ``"mask"``:
+  a cell belongs to the instance whose mask holds its sample pixel. In both, the cell holding an
+  instance's peak pixel (the argmax of its Gaussian) is its own, whatever the rule says: a small
+  object's Gaussian can fall under the threshold at the cell's sample pixel, and a concave or
+  occluded mask need not contain its own mean, yet inference reads the fields exactly there.
+  When two peaks share a cell, the instance with the higher Gaussian at its sample pixel keeps
+  it. Train the field losses on ``field_mask`` (``embedding_mask`` for the embedding), not on
+  ``field_heatmap > 0.3`` alone: that gate would drop peak cells and, with mask ownership, train
+  zeros on unowned cells.
+* **Symmetric classes** (bottle, bowl, can; mugs whose handle is known to be invisible,
+  ``handle_visible is False``; unknown visibility keeps the mug's pose) have a rotation defined
+  only up to a rotation about their canonical y axis. With ``canonicalize_symmetric`` the target
+  is ``R @ Ry(phi)`` with ``phi`` chosen so that the object's canonical z axis, in the camera
+  frame, points towards the camera as directly as it can: the direction from the object to the
+  camera, ``-t``, lies in the object's y-z plane on the +z side. The choice depends on the y
+  axis and ``t`` only (both visible in the image), so all poses that differ by a rotation about
+  y give the same target, and it is continuous except where the camera looks along the
+  symmetry axis (the object then looks the same from every azimuth anyway); there, and for
+  ``t = 0``, camera -z (then camera x) stands in for ``-t``. The table keeps the original
+  rotation in ``rotation_raw`` for evaluation.
+* **Units.** The public code multiplies the pose and embedding targets by 100; these are not
+  scaled (metres, unit rotations, raw embeddings): the loss weights carry the scale.
+* **Embeddings** map ``model_id`` to the stage-1 encoder's (E,) vector. ``None``: no embedding
+  targets (zeros, ``embedding_valid`` False everywhere). A model missing from the mapping is an
+  error with ``missing_embedding="error"``, a zero vector with ``embedding_valid`` False with
+  ``"zero"``. A vector of the wrong length or with non-finite values is an error.
+* **Instance table.** The instances with targets, in the frame's order, padded to
+  ``max_instances`` rows (more is an error: raise ``max_instances``); padding rows have
+  ``valid`` False, ``inst_id`` and ``class_id`` -1 and zeros elsewhere. ``size`` is NaN where the
+  source has none. The table lists only instances with targets: an evaluation that counts every
+  visible instance (the NOCS protocol) should read the frame's instances instead.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from scenegrasp.nocs.frame import NocsFrame, NocsInstance
+from scenegrasp.objects.categories import ID_TO_CATEGORY, get_category
+
+__all__ = [
+    "MIN_VARIANCE",
+    "NUM_CLASSES",
+    "POSE_DIM",
+    "InstanceTable",
+    "SceneTargetConfig",
+    "SceneTargets",
+    "canonical_symmetric_rotation",
+    "cell_centres",
+    "is_symmetric",
+    "make_scene_targets",
+    "mask_moments",
+    "render_gaussian",
+]
+
+#: Channels of the pose field: rotation (9, row-major) + translation (3) + scale (1).
+POSE_DIM = 13
+#: Segmentation classes: background/distractor (0) and the six NOCS categories.
+NUM_CLASSES = 7
+#: Floor of the heatmap covariance's eigenvalues (px^2): a Gaussian narrower than a pixel is not
+#: representable on the pixel grid, and a one-pixel-wide mask has a singular covariance.
+MIN_VARIANCE = 1.0
+_WINDOW_SIGMAS = 6.0
+_MUG_ID = get_category("mug").nocs_id
+_OWNERSHIPS = ("heatmap", "mask")
+_MISSING_EMBEDDING = ("error", "zero")
+_UNPOSED = ("error", "ignore")
+
+
+@dataclass
+class SceneTargetConfig:
+    """How :func:`make_scene_targets` builds targets (see the module docstring).
+
+    Attributes:
+        stride: stride of the embedding/pose fields (the network's: 8).
+        heatmap_cov_factor: Gaussian covariance = factor x the mask pixels' covariance.
+        min_pixels: instances with fewer visible pixels get no targets (too occluded).
+        embedding_dim: E, the stage-1 embedding's length.
+        include_distractors: give distractors (class 0) heatmap, fields and table rows;
+            segmentation keeps them at 0 either way.
+        canonicalize_symmetric: rotate symmetric poses about y to the canonical choice.
+        max_instances: rows of the padded instance table.
+        missing_embedding: ``"error"`` or ``"zero"`` for a model without an embedding.
+        ownership: ``"heatmap"`` or ``"mask"``: which instance a stride cell belongs to.
+        field_threshold: with heatmap ownership, cells where the heatmap is lower are nobody's.
+        unposed: ``"error"`` or ``"ignore"`` for an instance with targets but no pose.
+    """
+
+    stride: int = 8
+    heatmap_cov_factor: float = 0.8
+    min_pixels: int = 20
+    embedding_dim: int = 128
+    include_distractors: bool = False
+    canonicalize_symmetric: bool = True
+    max_instances: int = 16
+    missing_embedding: str = "error"
+    ownership: str = "heatmap"
+    field_threshold: float = 0.3
+    unposed: str = "error"
+
+    def __post_init__(self) -> None:
+        for name in ("stride", "min_pixels", "embedding_dim", "max_instances"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"target.{name} must be a positive int, got {value!r}")
+            setattr(self, name, int(value))
+        if not (math.isfinite(self.heatmap_cov_factor) and self.heatmap_cov_factor > 0):
+            raise ValueError(
+                f"target.heatmap_cov_factor must be > 0, got {self.heatmap_cov_factor!r}"
+            )
+        if not 0.0 <= self.field_threshold <= 1.0:
+            raise ValueError(
+                f"target.field_threshold must be in [0, 1], got {self.field_threshold!r}"
+            )
+        if self.missing_embedding not in _MISSING_EMBEDDING:
+            raise ValueError(
+                f"target.missing_embedding must be one of {_MISSING_EMBEDDING}, "
+                f"got {self.missing_embedding!r}"
+            )
+        if self.unposed not in _UNPOSED:
+            raise ValueError(f"target.unposed must be one of {_UNPOSED}, got {self.unposed!r}")
+        if self.ownership not in _OWNERSHIPS:
+            raise ValueError(
+                f"target.ownership must be one of {_OWNERSHIPS}, got {self.ownership!r}"
+            )
+
+
+@dataclass
+class InstanceTable:
+    """Ground truth of the instances with targets, padded to ``M = max_instances`` rows.
+
+    Attributes:
+        inst_id: (M,) int64 mask id, -1 in padding rows.
+        class_id: (M,) int64 NOCS class id (0 = distractor), -1 in padding rows.
+        rotation: (M, 3, 3) float32 the rotation target (canonicalised for symmetric objects).
+        rotation_raw: (M, 3, 3) float32 the frame's rotation, as given.
+        translation: (M, 3) float32 metres, camera frame.
+        scale: (M,) float32 bounding-box diagonal, metres.
+        size: (M, 3) float32 canonical tight-box extents, NaN where the source has none.
+        centre_px: (M, 2) float32 (u, v) centre of the instance's Gaussian (mask-pixel mean).
+        handle_visible: (M,) int8 1 / 0, -1 unknown (and not a mug).
+        valid: (M,) bool row holds an instance.
+        embedding_valid: (M,) bool the instance has an embedding target.
+    """
+
+    inst_id: np.ndarray
+    class_id: np.ndarray
+    rotation: np.ndarray
+    rotation_raw: np.ndarray
+    translation: np.ndarray
+    scale: np.ndarray
+    size: np.ndarray
+    centre_px: np.ndarray
+    handle_visible: np.ndarray
+    valid: np.ndarray
+    embedding_valid: np.ndarray
+
+    @classmethod
+    def empty(cls, rows: int) -> InstanceTable:
+        return cls(
+            inst_id=np.full(rows, -1, dtype=np.int64),
+            class_id=np.full(rows, -1, dtype=np.int64),
+            rotation=np.zeros((rows, 3, 3), dtype=np.float32),
+            rotation_raw=np.zeros((rows, 3, 3), dtype=np.float32),
+            translation=np.zeros((rows, 3), dtype=np.float32),
+            scale=np.zeros(rows, dtype=np.float32),
+            size=np.zeros((rows, 3), dtype=np.float32),
+            centre_px=np.zeros((rows, 2), dtype=np.float32),
+            handle_visible=np.full(rows, -1, dtype=np.int8),
+            valid=np.zeros(rows, dtype=bool),
+            embedding_valid=np.zeros(rows, dtype=bool),
+        )
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Field name -> array, in declaration order."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @property
+    def count(self) -> int:
+        """Rows that hold an instance."""
+        return int(self.valid.sum())
+
+
+@dataclass
+class SceneTargets:
+    """Targets of one frame; shapes and meaning in the module docstring."""
+
+    heatmap: np.ndarray
+    segmentation: np.ndarray
+    depth: np.ndarray
+    embedding: np.ndarray
+    pose: np.ndarray
+    field_mask: np.ndarray
+    embedding_mask: np.ndarray
+    field_heatmap: np.ndarray
+    instance_map: np.ndarray
+    instances: InstanceTable
+    frame_id: str = ""
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry helpers
+# --------------------------------------------------------------------------------------------
+
+
+def cell_centres(shape: tuple[int, int], stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample pixels of the stride cells of an (H, W) image: rows (H/s,) and columns (W/s,).
+
+    Cell ``(i, j)`` samples pixel ``(rows[i], cols[j]) = (i s + s // 2, j s + s // 2)``.
+    """
+    h, w = shape
+    half = stride // 2
+    return np.arange(h // stride) * stride + half, np.arange(w // stride) * stride + half
+
+
+def mask_moments(us: np.ndarray, vs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (2,) and unbiased covariance (2, 2) of pixel coordinates, in (u, v) order.
+
+    Args:
+        us: (n,) columns of the pixels; vs: (n,) their rows. One pixel has zero covariance.
+    """
+    coords = np.stack([us, vs]).astype(np.float64)
+    mean = coords.mean(axis=1)
+    cov = np.cov(coords) if coords.shape[1] > 1 else np.zeros((2, 2))
+    return mean, cov
+
+
+def _floor_eigenvalues(cov: np.ndarray, floor: float) -> np.ndarray:
+    values, vectors = np.linalg.eigh(0.5 * (cov + cov.T))
+    values = np.maximum(values, floor)
+    return (vectors * values) @ vectors.T
+
+
+def render_gaussian(
+    mean_uv: np.ndarray, cov: np.ndarray, shape: tuple[int, int]
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """One instance's heatmap: a Gaussian on the pixel grid, maximum over the grid exactly 1.
+
+    Args:
+        mean_uv: (2,) centre (u, v) in pixels.
+        cov: (2, 2) covariance in (u, v) order (eigenvalues floored at :data:`MIN_VARIANCE`).
+        shape: (H, W) of the image.
+
+    Returns:
+        (H, W) float32 heatmap (0 beyond 6 marginal standard deviations) and the (u, v) pixel
+        of its maximum.
+    """
+    h, w = shape
+    cov = _floor_eigenvalues(np.asarray(cov, dtype=np.float64), MIN_VARIANCE)
+    inv = np.linalg.inv(cov)
+    mu_u, mu_v = (float(x) for x in mean_uv)
+    reach_u = _WINDOW_SIGMAS * math.sqrt(cov[0, 0])
+    reach_v = _WINDOW_SIGMAS * math.sqrt(cov[1, 1])
+    u0, u1 = max(0, math.floor(mu_u - reach_u)), min(w, math.ceil(mu_u + reach_u) + 1)
+    v0, v1 = max(0, math.floor(mu_v - reach_v)), min(h, math.ceil(mu_v + reach_v) + 1)
+    du = (np.arange(u0, u1) - mu_u)[None, :]
+    dv = (np.arange(v0, v1) - mu_v)[:, None]
+    maha = inv[0, 0] * du**2 + 2.0 * inv[0, 1] * du * dv + inv[1, 1] * dv**2
+    window = np.exp(-0.5 * (maha - maha.min()))  # the grid's maximum is exactly 1
+    out = np.zeros((h, w), dtype=np.float32)
+    out[v0:v1, u0:u1] = window
+    pv, pu = np.unravel_index(int(np.argmax(window)), window.shape)
+    return out, (u0 + int(pu), v0 + int(pv))
+
+
+def is_symmetric(inst: NocsInstance) -> bool:
+    """Whether the instance's rotation is defined only up to a rotation about its y axis."""
+    if ID_TO_CATEGORY[inst.class_id].symmetric:
+        return True
+    return inst.class_id == _MUG_ID and inst.handle_visible is False
+
+
+def canonical_symmetric_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """The canonical ``R @ Ry(phi)`` of a symmetric object (rule in the module docstring).
+
+    Args:
+        rotation: (3, 3) canonical -> camera rotation.
+        translation: (3,) the object's position in the camera frame (m).
+
+    Returns:
+        (3, 3) float64 rotation with the same y column whose z column is the unit projection of
+        the direction to the camera, ``-t``, onto the plane normal to y.
+    """
+    R = np.asarray(rotation, dtype=np.float64)
+    y = R[:, 1] / np.linalg.norm(R[:, 1])
+    toward = -np.asarray(translation, dtype=np.float64)
+    for candidate in (toward, np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])):
+        norm = np.linalg.norm(candidate)
+        if norm == 0:
+            continue
+        p = candidate / norm
+        p = p - (p @ y) * y
+        if np.linalg.norm(p) > 1e-6:
+            break
+    z = p / np.linalg.norm(p)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Targets
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Selected:
+    inst: NocsInstance
+    mean: np.ndarray  # (2,) u, v
+    heat: np.ndarray  # (H, W)
+    peak: tuple[int, int]  # u, v
+    pixels: tuple[np.ndarray, np.ndarray]  # rows, cols of the mask
+
+
+def _where(frame: NocsFrame) -> str:
+    return f"frame {frame.frame_id!r}" if frame.frame_id else "frame"
+
+
+def _describe(inst: NocsInstance) -> str:
+    return f"instance {inst.inst_id} ({inst.category}, model {inst.model_id!r})"
+
+
+def _segmentation(frame: NocsFrame) -> np.ndarray:
+    """(H, W) int64 class ids: the pixels of every class-1..6 instance not ignored, 0 elsewhere."""
+    lut = np.zeros(256, dtype=np.int64)
+    for inst in frame.instances:
+        if not inst.extra.get("ignored"):
+            lut[inst.inst_id] = inst.class_id
+    return lut[frame.mask]
+
+
+def _check_pose(frame: NocsFrame, inst: NocsInstance) -> None:
+    if not inst.has_pose:
+        why = inst.extra.get("pose_error")
+        raise ValueError(
+            f"{_where(frame)}: {_describe(inst)} has no pose"
+            + (f" ({why})" if why else "")
+            + "; scene targets need one for every instance with targets (read the frames with "
+            "pose recovery, or set target.unposed=ignore to leave such instances out)"
+        )
+    used = [np.asarray(inst.rotation), np.asarray(inst.translation), np.asarray(inst.scale)]
+    if not all(np.all(np.isfinite(a)) for a in used):
+        raise ValueError(f"{_where(frame)}: {_describe(inst)} has a non-finite pose")
+
+
+def _select(frame: NocsFrame, config: SceneTargetConfig) -> list[_Selected]:
+    """The instances that get targets, in frame order, with their Gaussians."""
+    out = []
+    for inst in frame.instances:
+        if inst.extra.get("ignored") or (inst.class_id == 0 and not config.include_distractors):
+            continue
+        rows, cols = np.nonzero(frame.mask == inst.inst_id)
+        if len(rows) < config.min_pixels or (not inst.has_pose and config.unposed == "ignore"):
+            continue
+        _check_pose(frame, inst)
+        mean, cov = mask_moments(cols, rows)
+        heat, peak = render_gaussian(mean, config.heatmap_cov_factor * cov, frame.shape)
+        out.append(_Selected(inst, mean, heat, peak, (rows, cols)))
+    if len(out) > config.max_instances:
+        raise ValueError(
+            f"{_where(frame)} has {len(out)} instances with targets, more than "
+            f"target.max_instances={config.max_instances}; raise it"
+        )
+    return out
+
+
+def _embedding_of(
+    frame: NocsFrame,
+    inst: NocsInstance,
+    embeddings: Mapping[str, np.ndarray] | None,
+    config: SceneTargetConfig,
+) -> np.ndarray | None:
+    if embeddings is None:
+        return None
+    vector = embeddings.get(inst.model_id)
+    if vector is None:
+        if config.missing_embedding == "zero":
+            return None
+        raise ValueError(
+            f"{_where(frame)}: no embedding for {_describe(inst)} among {len(embeddings)} "
+            "models; compute embeddings for this object set, or set "
+            "target.missing_embedding=zero to train without this embedding target"
+        )
+    vector = np.asarray(vector, dtype=np.float32)
+    if vector.shape != (config.embedding_dim,):
+        raise ValueError(
+            f"{_where(frame)}: the embedding of {_describe(inst)} has shape {vector.shape}, "
+            f"expected ({config.embedding_dim},) (target.embedding_dim)"
+        )
+    if not np.all(np.isfinite(vector)):
+        raise ValueError(f"{_where(frame)}: the embedding of {_describe(inst)} is not finite")
+    return vector
+
+
+def _owners(selected: list[_Selected], frame: NocsFrame, config: SceneTargetConfig) -> np.ndarray:
+    """(h, w) int16 owner of each stride cell: its row in ``selected``, -1 for none."""
+    rows, cols = cell_centres(frame.shape, config.stride)
+    owner = np.full((len(rows), len(cols)), -1, dtype=np.int16)
+    if not selected:
+        return owner
+    cell_heat = np.stack([s.heat[np.ix_(rows, cols)] for s in selected])
+    if config.ownership == "heatmap":
+        best = cell_heat.max(axis=0)
+        owned = (best >= config.field_threshold) & (best > 0)
+        owner[owned] = np.argmax(cell_heat, axis=0)[owned]
+    else:
+        index = np.full(frame.shape, -1, dtype=np.int16)
+        for k, s in enumerate(selected):
+            index[s.pixels] = k
+        owner = index[np.ix_(rows, cols)]
+    claims: dict[tuple[int, int], int] = {}
+    for k, s in enumerate(selected):
+        cell = (s.peak[1] // config.stride, s.peak[0] // config.stride)
+        rival = claims.get(cell)
+        if rival is None or cell_heat[k][cell] > cell_heat[rival][cell]:
+            claims[cell] = k
+    for cell, k in claims.items():
+        owner[cell] = k
+    return owner
+
+
+def make_scene_targets(
+    frame: NocsFrame,
+    embeddings: Mapping[str, np.ndarray] | None,
+    config: SceneTargetConfig | None = None,
+) -> SceneTargets:
+    """Stage-2 targets of one frame (layout and decisions in the module docstring).
+
+    Args:
+        frame: the frame; its instances with targets need poses.
+        embeddings: ``model_id`` -> (E,) stage-1 embedding, or ``None`` (no embedding targets).
+        config: target settings (defaults: :class:`SceneTargetConfig`).
+
+    Raises:
+        ValueError: H or W not a multiple of the stride; an instance with targets has no pose
+            (``unposed="error"``) or a non-finite one; more such instances than
+            ``max_instances``; an embedding is missing (``missing_embedding="error"``), has the
+            wrong length or is not finite.
+    """
+    config = config if config is not None else SceneTargetConfig()
+    h_img, w_img = frame.shape
+    s = config.stride
+    if h_img % s or w_img % s:
+        raise ValueError(
+            f"{_where(frame)}: image size {w_img} x {h_img} is not a multiple of the stride "
+            f"{s} (target.stride); crop or pad the frames"
+        )
+    selected = _select(frame, config)
+    heatmap = np.zeros(frame.shape, dtype=np.float32)
+    for sel in selected:
+        np.maximum(heatmap, sel.heat, out=heatmap)
+
+    table = InstanceTable.empty(config.max_instances)
+    values = np.zeros((len(selected), POSE_DIM), dtype=np.float32)
+    vectors = np.zeros((len(selected), config.embedding_dim), dtype=np.float32)
+    for k, sel in enumerate(selected):
+        inst = sel.inst
+        raw = np.asarray(inst.rotation, dtype=np.float64)
+        t = np.asarray(inst.translation, dtype=np.float64)
+        R = raw
+        if config.canonicalize_symmetric and is_symmetric(inst):
+            R = canonical_symmetric_rotation(raw, t)
+        values[k] = np.concatenate([R.reshape(-1), t, [inst.scale]])
+        vector = _embedding_of(frame, inst, embeddings, config)
+        if vector is not None:
+            vectors[k] = vector
+        table.inst_id[k], table.class_id[k] = inst.inst_id, inst.class_id
+        table.rotation[k], table.rotation_raw[k], table.translation[k] = R, raw, t
+        table.scale[k] = inst.scale
+        table.size[k] = np.nan if inst.size is None else inst.size
+        table.centre_px[k] = sel.mean
+        table.handle_visible[k] = -1 if inst.handle_visible is None else int(inst.handle_visible)
+        table.valid[k], table.embedding_valid[k] = True, vector is not None
+
+    owner = _owners(selected, frame, config)
+    field_mask = owner >= 0
+    pose = np.zeros((POSE_DIM, *owner.shape), dtype=np.float32)
+    embedding = np.zeros((config.embedding_dim, *owner.shape), dtype=np.float32)
+    pose[:, field_mask] = values[owner[field_mask]].T
+    embedding[:, field_mask] = vectors[owner[field_mask]].T
+    embedding_mask = field_mask.copy()
+    embedding_mask[field_mask] = table.embedding_valid[owner[field_mask]]
+    rows, cols = cell_centres(frame.shape, s)
+    depth = frame.depth_clean if frame.depth_clean is not None else frame.depth
+    return SceneTargets(
+        heatmap=heatmap,
+        segmentation=_segmentation(frame),
+        depth=np.array(depth, dtype=np.float32),
+        embedding=embedding,
+        pose=pose,
+        field_mask=field_mask,
+        embedding_mask=embedding_mask,
+        field_heatmap=heatmap[np.ix_(rows, cols)].copy(),
+        instance_map=owner,
+        instances=table,
+        frame_id=frame.frame_id,
+    )
