@@ -68,7 +68,7 @@ def test_group_help_lists_its_commands(capsys):
     [
         (["frobnicate"], "unknown command 'frobnicate'"),
         (["generat"], "did you mean 'generate'"),
-        (["generate", "scenes"], "unknown 'generate' command 'scenes'"),
+        (["generate", "scenez"], "unknown 'generate' command 'scenez'"),
         (["objects=tiny"], "a command comes first"),
     ],
 )

@@ -137,6 +137,10 @@ class NocsFrame:
         instances: the frame's objects, in meta-file order.
         depth_clean: (H, W) float32 noiseless depth (ours only; training targets), or ``None``.
         frame_id: ``<split>/<scene>/<index>`` for messages.
+        extra: frame-level facts a source carries; ours: ``table_plane`` ``[nx, ny, nz, d]``
+            (camera frame, unit normal pointing up out of the table: the table top is
+            ``n . x = d``, solid where ``n . x < d``), ``cam_to_world`` (4, 4, world z up, the
+            table top at ``z = 0``), ``dropped`` (objects the layout could not place).
     """
 
     color: np.ndarray
@@ -147,6 +151,7 @@ class NocsFrame:
     instances: list[NocsInstance]
     depth_clean: np.ndarray | None = None
     frame_id: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"frame {self.frame_id}: " if self.frame_id else ""

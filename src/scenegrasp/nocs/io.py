@@ -34,7 +34,8 @@ A frame is the set of files ``<prefix>_*`` where ``prefix`` is ``<split dir>/<sc
 ``<prefix>_label.json`` (ours only)
     ``{"format_version": 1, "intrinsics": 3x3, "depth_unit": "mm", "instances": [{"inst_id",
     "class_id", "model_id", "synset", "rotation" (3x3 or null), "translation" (3 or null),
-    "scale" (m or null), "size" (3 or null), "handle_visible" (bool or null), "extra" {}}]}``.
+    "scale" (m or null), "size" (3 or null), "handle_visible" (bool or null), "extra" {}}],
+    "frame": {}}``; ``frame`` is the frame's ``extra`` (ours: the table plane and camera pose).
     Its instances are those of the meta file (matched by ``inst_id``; both must list the same
     ids, with the same class and model). Pose convention: ``p_cam = t + R @ (scale * p_can)``.
 ``<prefix>_depth_clean.png`` (ours only, optional)
@@ -207,6 +208,7 @@ def _label_dict(frame: NocsFrame) -> dict[str, Any]:
         "intrinsics": frame.intrinsics.tolist(),
         "depth_unit": "mm",
         "instances": instances,
+        "frame": _jsonable(frame.extra),
     }
 
 
@@ -614,7 +616,11 @@ def read_frame(
     files = frame_files(prefix)
     label = _read_label(files["label"]) if files["label"].is_file() else None
     instances = read_meta(files["meta"], meta_format)
+    frame_extra: dict[str, Any] = {}
     if label is not None:
+        frame_extra = label.get("frame") or {}
+        if not isinstance(frame_extra, dict):
+            raise NocsFormatError(f"{files['label']}: 'frame' must be an object")
         instances = _merge_label(instances, label, files["label"], files["meta"])
         K = _optional_array(label.get("intrinsics"), (3, 3), "intrinsics", str(files["label"]))
         if K is None:
@@ -656,6 +662,7 @@ def read_frame(
             instances=instances,
             depth_clean=depth_clean,
             frame_id=frame_id if frame_id is not None else _frame_id(Path(prefix)),
+            extra=frame_extra,
         )
     except ValueError as exc:
         raise NocsFormatError(f"{Path(prefix)}: {exc}") from exc

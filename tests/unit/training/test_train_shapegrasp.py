@@ -282,3 +282,33 @@ def test_loggers_and_callbacks_instantiate(tmp_path, logger):
 def test_cli_lists_the_train_command(capsys):
     assert cli.main(["train", "--help"]) == 0
     assert "train shapegrasp" in capsys.readouterr().out
+
+
+# -- stage-2 embedding targets from a trained checkpoint -----------------------------------------
+
+
+def test_embed_objects_encodes_every_model_with_the_checkpoint(trained, object_root, tmp_path):
+    from scenegrasp.data.scene_data import load_embeddings, load_embeddings_meta
+    from scenegrasp.models.embed_objects import model_points, run_embed_objects
+    from scenegrasp.objects.mesh_io import NocsObjModels
+
+    ckpt = trained["run_dir"] / trained["summary"]["best_checkpoint"]
+    cfg = compose_config("embed_objects", [f"checkpoint={ckpt}", f"root={object_root}",
+                                           f"out={tmp_path / 'emb.npz'}", "batch_size=3"],
+                         output_dir=tmp_path / "run")  # fmt: skip
+    table = load_embeddings(run_embed_objects(cfg))
+    models = NocsObjModels(object_root / "obj_models")
+    records = [r for s in models.splits() for r in models.instances(s)]
+    assert set(table) == {r.model_id for r in records}
+    model = load_shapegrasp_checkpoint(ckpt).model.eval()
+    rec = records[-1]  # the reference: encode one model's points by hand
+    points = model_points(models.load(rec).mesh, model.config.n_points, rec.model_id)
+    with torch.no_grad():
+        expected = model.encode(torch.from_numpy(points)[None])[0].numpy()
+    assert table[rec.model_id].shape == (model.config.embedding_dim,)
+    assert torch.allclose(torch.from_numpy(table[rec.model_id]), torch.from_numpy(expected),
+                          atol=1e-5)  # fmt: skip
+    assert load_embeddings_meta(tmp_path / "emb.npz")["n_points"] == model.config.n_points
+    with pytest.raises(ConfigError, match="checkpoint"):
+        run_embed_objects(compose_config("embed_objects", [f"root={object_root}"],
+                                         output_dir=tmp_path / "run2"))  # fmt: skip
