@@ -79,6 +79,8 @@ COMMANDS: tuple[Command, ...] = (
             "stage-1 embeddings of a root's obj_models (the stage-2 embedding targets)"),
     Command("bench", "labeller", "bench_labeller", "scenegrasp.grasps.tasks:run_bench_labeller",
             "time the dense grasp labeller on one object per category", bench=True),
+    Command("figure", "scales", "figure_scales", "scenegrasp.vis.scale_figure:run_figure_scales",
+            "a trained stage-1 model's decoding of one object at several scales (Fig. 4)"),
     Command("bench", "decoder", "bench_decoder",
             "scenegrasp.models.bench_decoder:run_bench_decoder",
             "time decoding K objects in one batch", bench=True),

@@ -328,10 +328,12 @@ def _best_angles(
     points: np.ndarray,
     centroid: np.ndarray,
 ) -> np.ndarray:
-    """(N,) approach angle per point: the centre of the longest circular run of free angles.
+    """(N,) approach angle per point: the (tested) centre of the longest circular run of free angles.
 
     Ties (several runs of the longest length, or a fully free circle) go to the direction that
-    points most towards the object's centroid, a choice that does not depend on the frame.
+    points most towards the object's centroid, a choice that does not depend on the frame. The
+    result is snapped to the nearest tested angle (one of the two middle ones of an even run), so
+    every returned approach was itself tested free.
     """
     n, k = free.shape
     step = 2.0 * np.pi / k
@@ -350,6 +352,9 @@ def _best_angles(
     score = np.where(run == length[:, None], np.cos(centre - target[:, None]), -np.inf)
     theta = centre[np.arange(n), np.argmax(score, axis=1)]
     theta[full] = target[full]
+    # Snap to the nearest tested angle: the centre of an even run, or the centroid direction of a
+    # fully free circle, was never tested itself and may graze the object (seen: 0.6 mm).
+    theta = angles[0] + np.round((theta - angles[0]) / step) * step
     return np.mod(theta, 2.0 * np.pi)
 
 

@@ -129,6 +129,14 @@ class SceneGrasps:
         except TypeError as exc:
             raise ValueError(f"scene grasp file {path} lacks a field: {exc}") from exc
 
+    def transformed(self, transform: np.ndarray) -> SceneGrasps:
+        """The same grasps in another frame: ``transform`` (4, 4) rigid, old frame -> new."""
+        T = np.asarray(transform, dtype=np.float64)
+        return SceneGrasps(poses=T @ self.poses, widths=self.widths,
+                           contacts=self.contacts @ T[:3, :3].T + T[:3, 3],
+                           inst_ids=self.inst_ids, point_index=self.point_index,
+                           meta=dict(self.meta))  # fmt: skip
+
     def of_instance(self, inst_id: int) -> np.ndarray:
         """(G_i,) indices of the grasps of one instance."""
         return np.nonzero(self.inst_ids == inst_id)[0]
@@ -220,8 +228,8 @@ class SceneGraspLabeller:
         return {"poses": poses[keep], "widths": width[keep], "contacts": contact[keep],
                 "point_index": idx[keep], "positives": np.array(len(idx))}  # fmt: skip
 
-    def __call__(self, layout: SceneLayout, world_to_cam: np.ndarray) -> SceneGrasps:
-        """All objects' kept grasps, in the camera frame given by ``world_to_cam`` (4, 4)."""
+    def world_grasps(self, layout: SceneLayout) -> SceneGrasps:
+        """All objects' kept grasps in the world frame (the same for every view of a layout)."""
         if not self.config.enabled:
             return SceneGrasps.empty()
         parts, meta = [], {}
@@ -236,18 +244,20 @@ class SceneGraspLabeller:
             out = SceneGrasps.empty()
             out.meta = {"instances": meta}
             return out
-        poses = np.concatenate([g["poses"] for _, g in parts])
-        contacts = np.concatenate([g["contacts"] for _, g in parts])
         return SceneGrasps(
-            poses=world_to_cam @ poses,
+            poses=np.concatenate([g["poses"] for _, g in parts]),
             widths=np.concatenate([g["widths"] for _, g in parts]),
-            contacts=contacts @ world_to_cam[:3, :3].T + world_to_cam[:3, 3],
+            contacts=np.concatenate([g["contacts"] for _, g in parts]),
             inst_ids=np.concatenate([np.full(len(g["poses"]), i) for i, g in parts]).astype(
                 np.uint8
             ),
             point_index=np.concatenate([g["point_index"] for _, g in parts]).astype(np.int16),
             meta={"instances": meta},
         )
+
+    def __call__(self, layout: SceneLayout, world_to_cam: np.ndarray) -> SceneGrasps:
+        """All objects' kept grasps, in the camera frame given by ``world_to_cam`` (4, 4)."""
+        return self.world_grasps(layout).transformed(world_to_cam)
 
 
 def scene_grasps(

@@ -3,7 +3,8 @@
 A *scene* is one table-top layout seen from ``frames_per_scene`` camera poses (as NOCS scenes
 are short sequences of one arrangement). The layout, the objects' colours, the table, the floor
 and the lights (in the world frame) are drawn once per scene from the scene's seed; each view
-draws its camera and its sensor noise. Every random draw comes from generators seeded by
+draws its camera and its sensor noise. The scene grasps do not depend on the view: they are
+filtered once per scene in the world frame and moved into each view's camera frame. Every random draw comes from generators seeded by
 ``(seed, scene, view)``, so a scene is reproducible on any worker, in any order.
 
 Per view the result is a :class:`~scenegrasp.nocs.frame.NocsFrame` (noisy depth as the sensor's,
@@ -142,14 +143,18 @@ class SceneSynthesizer:
         looks = [sample_object_appearance(look_rng, cfg.appearance) for _ in layout.objects]
         room_seed = int(look_rng.integers(2**63))
         t_layout = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        world_grasps = self.grasp_labeller.world_grasps(layout)  # view-independent
+        t_grasps = time.perf_counter() - t0
         for view in range(cfg.frames_per_scene):
-            yield self._view(layout, looks, room_seed, scene, view, scene_name, split, t_layout)
-            t_layout = 0.0
+            yield self._view(layout, looks, room_seed, world_grasps, scene, view, scene_name,
+                             split, {"layout": t_layout, "grasps": t_grasps})  # fmt: skip
+            t_layout = t_grasps = 0.0
 
-    def _view(self, layout: SceneLayout, looks: list[Any], room_seed: int, scene: int,
-              view: int, scene_name: str, split: str, t_layout: float) -> SynthFrame:  # fmt: skip
+    def _view(self, layout: SceneLayout, looks: list[Any], room_seed: int,
+              world_grasps: SceneGrasps, scene: int, view: int, scene_name: str, split: str,
+              timings: dict[str, float]) -> SynthFrame:  # fmt: skip
         cfg = self.config
-        timings = {"layout": t_layout}
         rng = _rng(self.seed, scene, _VIEW_STREAM, view)
         t0 = time.perf_counter()
         camera = sample_camera(layout, cfg.intrinsics, cfg.camera, rng)
@@ -170,9 +175,7 @@ class SceneSynthesizer:
         t0 = time.perf_counter()
         depth = apply_depth_noise(buffers.depth, rng, cfg.noise, buffers.normals, cfg.intrinsics)
         timings["noise"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        grasps = self.grasp_labeller(layout, w2c)
-        timings["grasps"] = time.perf_counter() - t0
+        grasps = world_grasps.transformed(w2c)
 
         instances = []
         for obj, ro in zip(layout.objects, objects, strict=True):

@@ -247,3 +247,24 @@ def test_heavy_bar_is_only_graspable_near_its_centre_of_mass():
     assert light.success[side & (x < 0.17)].mean() > 0.95
     with pytest.raises(ValueError, match="mass_range"):
         LabellerConfig(mass_range=(1.0, 0.5))
+
+
+def test_best_angle_is_always_one_of_the_tested_free_angles():
+    """Even runs and fully free circles must not return an untested in-between direction."""
+    from scenegrasp.grasps.labeller import _best_angles, _perpendicular_basis
+
+    k = 8
+    angles = 2 * np.pi * np.arange(k) / k
+    free = np.array([
+        [True] * k,                                            # fully free
+        [False, True, True, False, False, False, False, False],  # even run of 2
+        [False, True, True, True, False, False, False, False],   # odd run of 3
+    ])  # fmt: skip
+    baseline = np.tile([0.0, 0.0, 1.0], (3, 1))
+    e1, e2 = _perpendicular_basis(baseline)
+    points = np.array([[0.3, 0.1, 0.0], [0.2, -0.4, 0.0], [0.1, 0.1, 0.0]])
+    theta = _best_angles(free, angles, e1, e2, baseline, points, np.zeros(3))
+    index = np.round(theta / (2 * np.pi / k)).astype(int) % k
+    np.testing.assert_allclose(theta, angles[index], atol=1e-12)
+    assert free[np.arange(3), index].all()
+    assert index[2] == 2  # an odd run's centre

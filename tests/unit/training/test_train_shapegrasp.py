@@ -312,3 +312,18 @@ def test_embed_objects_encodes_every_model_with_the_checkpoint(trained, object_r
     with pytest.raises(ConfigError, match="checkpoint"):
         run_embed_objects(compose_config("embed_objects", [f"root={object_root}"],
                                          output_dir=tmp_path / "run2"))  # fmt: skip
+
+
+def test_figure_scales_from_a_checkpoint(trained, object_root, tmp_path):
+    from scenegrasp.vis.scale_figure import run_figure_scales
+
+    ckpt = trained["run_dir"] / trained["summary"]["best_checkpoint"]
+    out = tmp_path / "fig.png"
+    cfg = compose_config("figure_scales", [f"checkpoint={ckpt}", f"objects_root={object_root}",
+                                           "category=mug", f"out={out}", "n_scales=3"],
+                         output_dir=tmp_path / "run")  # fmt: skip
+    assert run_figure_scales(cfg) == out and out.stat().st_size > 1000
+    with pytest.raises(ConfigError, match="no camera instance"):
+        run_figure_scales(compose_config("figure_scales", [f"checkpoint={ckpt}",
+                                         f"objects_root={object_root}", "category=camera"],
+                                         output_dir=tmp_path / "run2"))  # fmt: skip

@@ -1,0 +1,1 @@
+"""Evaluation: pose, shape and grasp metrics of SceneGrasp predictions."""
