@@ -1,0 +1,54 @@
+# scenegrasp eval: score a prediction set on a NOCS-layout split; the paper's Tables I-III as
+# Markdown and CSV (ours beside the paper's numbers) and the plots (pose_map.png: AP against
+# IoU / rotation / translation thresholds like the paper's Fig. 5; success_coverage.png).
+#
+#   scenegrasp eval predictions=<predictions.npz> root=data/generated/scenes/default split=test
+#   scenegrasp eval predictions=oracle oracle.rotation_deg=5      # perturbed ground truth
+#   scenegrasp eval predictions=<file> root=<NOCS> split=Real/test flavour=real pose.legacy_iou=true
+defaults:
+  - paths: default
+  - hydra: default
+  - _self_
+
+task_name: eval
+
+predictions: oracle        # a prediction .npz (scenegrasp.evaluation.predictions) or "oracle"
+method_name: null          # the name in the tables (default: the file's meta "method")
+root: ${paths.data_dir}/generated/scenes/default
+split: test
+flavour: auto              # auto | ours | camera | real
+obj_models: null           # null: <root>/obj_models
+max_frames: null
+min_visible_pixels: 1      # GT objects with fewer visible pixels are not counted
+out_dir: null              # null: the run folder
+
+pose:                      # scenegrasp.evaluation.pose.PoseEvalConfig
+  legacy_iou: false        # true: the public NOCS/DeformNet IoU (to compare with published numbers)
+  symmetric_step_deg: 5.0
+  use_matches_for_pose: true
+  pose_iou_gate: 0.1
+
+shape:
+  n_gt_points: 2048        # samples of the GT mesh per object
+
+grasps:
+  enabled: true            # needs the frames' _grasps.npz (ours)
+  table: auto              # auto | frame | fit | none (how the table of the GT scene is found)
+  sdf_resolution: 64
+
+physics:                   # pybullet check of the top predicted grasps (slow: off by default)
+  enabled: false
+  max_frames: 20
+  max_per_frame: 20
+  workers: 2
+
+oracle:                    # scenegrasp.evaluation.oracle.OracleConfig (predictions=oracle)
+  rotation_deg: 0.0
+  translation_cm: 0.0
+  scale_rel: 0.0
+  shape_noise: 0.0
+  grasp_cm: 0.0
+  random_scores: false
+  n_points: 1024
+  min_visible_pixels: ${min_visible_pixels}
+  seed: 0
