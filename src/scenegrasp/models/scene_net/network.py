@@ -1,0 +1,392 @@
+"""SceneGrasp-Net, the stage-2 scene network (paper section III-B, REFERENCE section 5).
+
+One RGB-D frame in, dense maps out, in one forward pass::
+
+    net = SceneGraspNet(SceneGraspNetConfig.paper())     # or .fast(), or SceneGraspNet.from_preset
+    out = net(rgb, depth)            # (B, 3, H, W) in [0, 1], (B, 1, H, W) metres (0 = no reading)
+    out["heatmap"]                   # (B, 1, H, W) object-centre heatmap in [0, 1]
+    out["pose"]                      # (B, R + 4, H/8, W/8)
+
+=================  ========================  =================================================
+key                shape                     meaning
+=================  ========================  =================================================
+``heatmap_logits`` (B, 1, H, W)              pre-sigmoid heatmap
+``heatmap``        (B, 1, H, W)              ``sigmoid(heatmap_logits)``; REFERENCE 5's MSE
+                                             (x100) loss compares THIS with the Gaussian target
+``segmentation``   (B, num_classes, H, W)    semantic logits (0 = background, NOCS ids 1..6)
+``depth``          (B, 1, H, W)              auxiliary depth, metres (the head predicts
+                                             ``depth / depth_scale``; the net multiplies back)
+``embedding``      (B, E, H/8, W/8)          shape-grasp embedding (E = 128)
+``pose``           (B, R + 4, H/8, W/8)      ``[rotation raw (R = 9 "9d" / 6 "6d") |
+                                             translation (3, m) | scale (1, m)]``; decode
+                                             vectors read at peaks with
+                                             :func:`~scenegrasp.models.scene_net.heads.split_pose`
+=================  ========================  =================================================
+
+H and W must be multiples of 32. Inputs are checked (``ValueError`` naming the tensor and the
+rule): shapes and dtype always, NaN/inf and value ranges unless ``check_inputs=False`` (those
+read the tensors: a device sync on a GPU). The checks are skipped while tracing / exporting.
+The model is device-agnostic: the normalisation constants are buffers that move with ``.to()``.
+
+Presets (:meth:`SceneGraspNetConfig.paper`, :meth:`SceneGraspNetConfig.fast`; Hydra
+``conf/scene_net/{paper,fast}.yaml``): ``paper`` is the public CenterSnap/SceneGrasp code's
+layout (its default ``num_filters_scale=4``, BatchNorm); ``fast`` is our real-time CPU design.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+from scenegrasp.config import dataclass_from_config
+from scenegrasp.models.scene_net.backbone import FPN, DepthStem, ResNetTrunk, RGBStem
+from scenegrasp.models.scene_net.heads import HeadGroup, pose_channels
+from scenegrasp.models.scene_net.rotation import rotation_channels
+
+__all__ = [
+    "OUTPUT_KEYS",
+    "PRESETS",
+    "SIZE_DIVISOR",
+    "SceneGraspNet",
+    "SceneGraspNetConfig",
+    "check_scene_inputs",
+    "preset_config",
+]
+
+#: The keys of :meth:`SceneGraspNet.forward`'s output, in order.
+OUTPUT_KEYS: tuple[str, ...] = (
+    "heatmap_logits",
+    "heatmap",
+    "segmentation",
+    "depth",
+    "embedding",
+    "pose",
+)
+#: H and W must be multiples of this (the trunk's output stride).
+SIZE_DIVISOR = 32
+#: Stride of ``embedding`` and ``pose``.
+CELL_STRIDE = 8
+PRESETS: tuple[str, ...] = ("paper", "fast")
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class SceneGraspNetConfig:
+    """Every size of the scene network; the defaults are the ``paper`` preset.
+
+    Attributes:
+        rgb_stem_channels: output channels of the RGB stem (7x7/2 conv + max-pool).
+        depth_stem_channels: output channels of the depth stem (same shape as the RGB stem).
+        depth_refine_channels: a dilated pre-activation residual block after the depth stem
+            widens it to this many channels; 0: none.
+        depth_refine_dilation: that block's dilation.
+        block: ``"basic"`` (ResNet-18/34) or ``"bottleneck"`` (ResNet-50) trunk blocks.
+        blocks_per_stage: blocks of the four stages (strides 4, 8, 16, 32).
+        stage_widths: output channels of the four stages.
+        bottleneck_widths: inner widths of the bottleneck blocks (ignored by ``"basic"``).
+        stride_in_1x1: bottleneck stride on the first 1x1 conv (MSRA, the public code) or on
+            the 3x3 conv.
+        separable: depthwise-separable 3x3 convs in the trunk, FPN and heads (not the stems).
+        fpn_channels: channels of the pyramid levels.
+        dense_head_channels: conv width of the full-resolution heads' merges.
+        cell_head_channels: conv width of the stride-8 heads' merges.
+        dense_head_stride: the full-resolution heads merge the pyramid at this stride (4 or 8)
+            and are upsampled bilinearly to full resolution; 8 also drops the FPN's p2.
+        shared_heads: one merge per head group (full-resolution / stride 8) whose predictor
+            emits all its outputs, instead of one merge per output.
+        num_classes: semantic classes including background (NOCS: 7).
+        embedding_dim: E, the shape-grasp embedding (the stage-1 AE's).
+        rotation: ``"9d"`` or ``"6d"`` rotation channels of ``pose``.
+        depth_scale: depth is divided by this (m) on input, and the depth head's output
+            multiplied by it. 0.255: the public code feeds millimetres / 255.
+        rgb_mean: per-channel mean subtracted from the [0, 1] RGB input (ImageNet).
+        rgb_std: per-channel std the RGB input is divided by (ImageNet).
+        check_inputs: refuse NaN/inf, RGB outside [0, 1] and negative depth (shapes and dtype
+            are always checked).
+
+    Lists (as Hydra gives them) are accepted for the tuples.
+    """
+
+    rgb_stem_channels: int = 32
+    depth_stem_channels: int = 1
+    depth_refine_channels: int = 32
+    depth_refine_dilation: int = 5
+    block: str = "bottleneck"
+    blocks_per_stage: tuple[int, ...] = (3, 4, 6, 3)
+    stage_widths: tuple[int, ...] = (64, 128, 256, 512)
+    bottleneck_widths: tuple[int, ...] = (32, 64, 128, 256)
+    stride_in_1x1: bool = True
+    separable: bool = False
+    fpn_channels: int = 64
+    dense_head_channels: int = 32
+    cell_head_channels: int = 32
+    dense_head_stride: int = 4
+    shared_heads: bool = False
+    num_classes: int = 7
+    embedding_dim: int = 128
+    rotation: str = "9d"
+    depth_scale: float = 0.255
+    rgb_mean: tuple[float, ...] = IMAGENET_MEAN
+    rgb_std: tuple[float, ...] = IMAGENET_STD
+    check_inputs: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("blocks_per_stage", "stage_widths", "bottleneck_widths"):
+            value = tuple(int(v) for v in getattr(self, name))
+            if len(value) != 4 or min(value) < 1:
+                raise ValueError(f"{name} must be 4 positive ints (one per stage), got {value}")
+            object.__setattr__(self, name, value)
+        for name in ("rgb_mean", "rgb_std"):
+            floats = tuple(float(v) for v in getattr(self, name))
+            if len(floats) != 3:
+                raise ValueError(f"{name} must be 3 floats (R, G, B), got {floats}")
+            object.__setattr__(self, name, floats)
+        if min(self.rgb_std) <= 0:
+            raise ValueError(f"rgb_std must be positive, got {self.rgb_std}")
+        positive = (
+            "rgb_stem_channels",
+            "depth_stem_channels",
+            "depth_refine_dilation",
+            "fpn_channels",
+            "dense_head_channels",
+            "cell_head_channels",
+            "num_classes",
+            "embedding_dim",
+        )
+        for name in (*positive, "depth_refine_channels"):
+            value = getattr(self, name)
+            minimum = 0 if name == "depth_refine_channels" else 1
+            if isinstance(value, bool) or int(value) != value or value < minimum:
+                raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if self.block not in ("basic", "bottleneck"):
+            raise ValueError(f"block must be 'basic' or 'bottleneck', got {self.block!r}")
+        if self.dense_head_stride not in (4, 8):
+            raise ValueError(f"dense_head_stride must be 4 or 8, got {self.dense_head_stride!r}")
+        rotation_channels(self.rotation)  # raises for an unknown representation
+        if not float(self.depth_scale) > 0:
+            raise ValueError(f"depth_scale must be positive metres, got {self.depth_scale!r}")
+        object.__setattr__(self, "depth_scale", float(self.depth_scale))
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> SceneGraspNetConfig:
+        """The published layout (CenterSnap's ``simnet`` code, ``num_filters_scale=4``).
+
+        RGB stem 32 ch; depth stem 1 ch + dilated (5) pre-activation block to 32; ResNet-50-style
+        bottleneck trunk [3, 4, 6, 3], widths 64/128/256/512, inner 32/64/128/256, stride in
+        the 1x1; FPN 64; five separate semantic-FPN heads of width 32 (heatmap, segmentation,
+        depth at stride 4 -> x4 bilinear; embedding, pose at stride 8 from p3-p5).
+        """
+        return replace(cls(), **overrides)
+
+    @classmethod
+    def fast(cls, **overrides: Any) -> SceneGraspNetConfig:
+        """Real-time CPU design: 2.2 GFLOP at 640x480 (the paper layout: 15.5).
+
+        Narrow stems (RGB 16 + depth 8 channels, no refinement block), a ResNet-18-style
+        BasicBlock trunk [1, 1, 2, 1] of widths 16/32/64/128 (plain 3x3 convs: on CPU they ran
+        faster per FLOP than depthwise-separable ones), FPN 32, and two shared head groups (one
+        stride-4 merge of width 16 for heatmap + segmentation + depth, one stride-8 merge of
+        width 32 for embedding + pose).
+        """
+        fast = cls(
+            rgb_stem_channels=16,
+            depth_stem_channels=8,
+            depth_refine_channels=0,
+            block="basic",
+            blocks_per_stage=(1, 1, 2, 1),
+            stage_widths=(16, 32, 64, 128),
+            separable=False,
+            fpn_channels=32,
+            dense_head_channels=16,
+            cell_head_channels=32,
+            shared_heads=True,
+        )
+        return replace(fast, **overrides)
+
+
+def preset_config(name: str, **overrides: Any) -> SceneGraspNetConfig:
+    """The config of preset ``name`` (:data:`PRESETS`) with field ``overrides``."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown scene network preset {name!r}; choose one of {PRESETS}")
+    factory = SceneGraspNetConfig.paper if name == "paper" else SceneGraspNetConfig.fast
+    return factory(**overrides)
+
+
+def _net_config(value: SceneGraspNetConfig | Mapping[str, Any] | None) -> SceneGraspNetConfig:
+    return dataclass_from_config(SceneGraspNetConfig, value, "scene network")
+
+
+class SceneGraspNet(nn.Module):
+    """RGB-D -> dense heatmap, segmentation, depth, embedding and pose maps; see the module doc.
+
+    Args:
+        config: :class:`SceneGraspNetConfig` or a mapping of its fields (a DictConfig too);
+            ``None``: the paper layout.
+    """
+
+    rgb_mean: Tensor
+    rgb_std: Tensor
+
+    def __init__(self, config: SceneGraspNetConfig | Mapping[str, Any] | None = None) -> None:
+        super().__init__()
+        config = _net_config(config)
+        self.config = config
+        self.rgb_stem = RGBStem(config.rgb_stem_channels)
+        self.depth_stem = DepthStem(
+            config.depth_stem_channels, config.depth_refine_channels, config.depth_refine_dilation
+        )
+        self.trunk = ResNetTrunk(
+            self.rgb_stem.out_channels + self.depth_stem.out_channels,
+            block=config.block,
+            blocks_per_stage=config.blocks_per_stage,
+            stage_widths=config.stage_widths,
+            bottleneck_widths=config.bottleneck_widths,
+            stride_in_1x1=config.stride_in_1x1,
+            separable=config.separable,
+        )
+        self.fpn = FPN(
+            self.trunk.out_channels,
+            config.fpn_channels,
+            first_level=2 if config.dense_head_stride == 4 else 3,
+            separable=config.separable,
+        )
+        self.dense_heads = HeadGroup(
+            (1, config.num_classes, 1),
+            in_strides=self.fpn.strides,
+            conv_channels=config.dense_head_channels,
+            common_stride=config.dense_head_stride,
+            upsample=config.dense_head_stride,
+            in_channels=config.fpn_channels,
+            shared=config.shared_heads,
+            separable=config.separable,
+        )
+        self.cell_heads = HeadGroup(
+            (config.embedding_dim, pose_channels(config.rotation)),
+            in_strides=(8, 16, 32),
+            conv_channels=config.cell_head_channels,
+            common_stride=CELL_STRIDE,
+            in_channels=config.fpn_channels,
+            shared=config.shared_heads,
+            separable=config.separable,
+        )
+        self.register_buffer("rgb_mean", torch.tensor(config.rgb_mean).view(1, 3, 1, 1))
+        self.register_buffer("rgb_std", torch.tensor(config.rgb_std).view(1, 3, 1, 1))
+        self._init_weights()
+
+    @classmethod
+    def from_preset(cls, name: str, **overrides: Any) -> SceneGraspNet:
+        """``SceneGraspNet(preset_config(name, **overrides))``."""
+        return cls(preset_config(name, **overrides))
+
+    def fused(self) -> SceneGraspNet:
+        """An eval-mode copy with every BatchNorm that follows a conv folded into its weights.
+
+        Same outputs (to float rounding), 5-15% less CPU time here; for inference only: its
+        state dict no longer matches the training layout, and training it would not train
+        the folded statistics.
+        """
+        net = copy.deepcopy(self).eval()
+        for module in net.modules():
+            if not isinstance(module, nn.Sequential):
+                continue
+            children = list(module)
+            for i in range(len(children) - 1):
+                conv, bn = children[i], children[i + 1]
+                if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                    module[i] = fuse_conv_bn_eval(conv, bn)
+                    module[i + 1] = nn.Identity()
+        return net
+
+    def _init_weights(self) -> None:
+        # He-normal (fan-in) convs and identity BN: the public code's default_init, which it
+        # applies over the detectron2-style initialisation of its layers.
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+
+    def forward(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
+        """(B, 3, H, W) RGB in [0, 1] and (B, 1, H, W) depth (m) -> the maps of :data:`OUTPUT_KEYS`.
+
+        H and W must be multiples of 32; the inputs are cast to the weights' dtype.
+        """
+        if not _exporting():
+            check_scene_inputs(rgb, depth, values=self.config.check_inputs)
+        dtype = self.rgb_mean.dtype
+        x_rgb = (rgb.to(dtype) - self.rgb_mean) / self.rgb_std
+        x_depth = depth.to(dtype) / self.config.depth_scale
+        stem = torch.cat((self.rgb_stem(x_rgb), self.depth_stem(x_depth)), dim=1)
+        # One ReLU for all heads: the public code applies it at the input of every head.
+        pyramid = [F.relu(p) for p in self.fpn(self.trunk(stem))]
+        heatmap_logits, segmentation, depth_out = self.dense_heads(pyramid)
+        embedding, pose = self.cell_heads(pyramid[-3:])
+        return {
+            "heatmap_logits": heatmap_logits,
+            "heatmap": torch.sigmoid(heatmap_logits),
+            "segmentation": segmentation,
+            "depth": depth_out * self.config.depth_scale,
+            "embedding": embedding,
+            "pose": pose,
+        }
+
+
+def _exporting() -> bool:
+    """True while tracing, scripting, compiling or exporting: no value-reading checks then."""
+    return bool(torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling())
+
+
+def _shape(x: Any) -> str:
+    return str(tuple(x.shape)) if isinstance(x, Tensor) else type(x).__name__
+
+
+def check_scene_inputs(rgb: Tensor, depth: Tensor, *, values: bool = True) -> None:
+    """Raise ``ValueError`` unless ``rgb`` (B, 3, H, W) and ``depth`` (B, 1, H, W) fit the net.
+
+    Always checks types, shapes, floating dtype and H, W multiples of 32; with ``values`` also
+    NaN/inf, RGB in [0, 1] and depth >= 0 (these read the tensors).
+    """
+    if not isinstance(rgb, Tensor) or rgb.ndim != 4 or rgb.shape[1] != 3:
+        raise ValueError(f"rgb must be a (B, 3, H, W) tensor, got {_shape(rgb)}")
+    b, _, h, w = rgb.shape
+    if not isinstance(depth, Tensor) or tuple(depth.shape) != (b, 1, h, w):
+        raise ValueError(
+            f"depth must be a (B, 1, H, W) = ({b}, 1, {h}, {w}) tensor matching rgb, "
+            f"got {_shape(depth)}"
+        )
+    for name, x in (("rgb", rgb), ("depth", depth)):
+        if not x.is_floating_point():
+            hint = " (for uint8 images use rgb.float() / 255)" if name == "rgb" else ""
+            raise ValueError(f"{name} must be a floating-point tensor, got {x.dtype}{hint}")
+    if h % SIZE_DIVISOR or w % SIZE_DIVISOR or h == 0 or w == 0:
+        raise ValueError(
+            f"image size H x W = {h} x {w}: both must be positive multiples of {SIZE_DIVISOR} "
+            f"(the network's output stride); pad or resize rgb and depth"
+        )
+    if not values:
+        return
+    # One pass per tensor: NaN propagates through aminmax and fails every comparison below.
+    lo, hi = (float(v) for v in torch.aminmax(rgb.detach()))
+    if math.isnan(lo) or math.isnan(hi):
+        raise ValueError("rgb contains NaN values")
+    if not (lo >= 0.0 and hi <= 1.0):
+        raise ValueError(f"rgb values must lie in [0, 1], got [{lo:.4g}, {hi:.4g}]")
+    lo, hi = (float(v) for v in torch.aminmax(depth.detach()))
+    if math.isnan(lo) or math.isnan(hi) or math.isinf(hi):
+        raise ValueError("depth contains NaN or inf values; use 0 for pixels without a reading")
+    if lo < 0.0:
+        raise ValueError(f"depth must be >= 0 metres (0 = no reading), got a minimum of {lo:.4g}")

@@ -1,0 +1,384 @@
+"""Stage-2 scene network: output layout, input checks, FLOP counting, gradients, presets, configs."""
+
+from __future__ import annotations
+
+import math
+from itertools import pairwise
+
+import pytest
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from torch import nn
+
+from scenegrasp.config import ConfigError, config_dir
+from scenegrasp.models.scene_net import (
+    OUTPUT_KEYS,
+    SceneGraspNet,
+    SceneGraspNetConfig,
+    count_flops,
+    preset_config,
+    split_pose,
+)
+from scenegrasp.models.scene_net.flops import module_flops
+
+H, W = 64, 96  # the smallest size worth testing: stride-32 maps of 2 x 3
+
+# Tiny versions of both presets: same structure (block type, depth refinement, head sharing),
+# a few channels each, so that a forward + backward takes milliseconds.
+TINY = {
+    "paper": dict(
+        rgb_stem_channels=8,
+        depth_refine_channels=8,
+        blocks_per_stage=(1, 1, 2, 1),
+        stage_widths=(16, 16, 32, 32),
+        bottleneck_widths=(8, 8, 16, 16),
+        fpn_channels=16,
+        dense_head_channels=8,
+        cell_head_channels=8,
+        embedding_dim=16,
+    ),
+    "fast": dict(
+        rgb_stem_channels=8,
+        depth_stem_channels=4,
+        stage_widths=(8, 16, 16, 32),
+        fpn_channels=16,
+        dense_head_channels=8,
+        cell_head_channels=8,
+        embedding_dim=16,
+    ),
+}
+
+
+def _tiny(preset: str, **overrides) -> SceneGraspNet:
+    torch.manual_seed(0)
+    return SceneGraspNet(preset_config(preset, **{**TINY[preset], **overrides}))
+
+
+def _inputs(b: int = 2, h: int = H, w: int = W, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    rgb = torch.rand(b, 3, h, w, generator=gen)
+    depth = 0.3 + 1.2 * torch.rand(b, 1, h, w, generator=gen)
+    depth[:, :, : h // 4] = 0.0  # pixels without a reading are allowed
+    return rgb, depth
+
+
+# --------------------------------------------------------------------------------------------
+# Outputs
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rotation", ["9d", "6d"])
+@pytest.mark.parametrize("preset", ["paper", "fast"])
+def test_output_keys_and_shapes_of_the_presets(preset, rotation):
+    torch.manual_seed(0)
+    net = SceneGraspNet.from_preset(preset, rotation=rotation).eval()
+    with torch.no_grad():
+        out = net(*_inputs(2))
+    assert tuple(out) == OUTPUT_KEYS
+    r = 9 if rotation == "9d" else 6
+    expected = {
+        "heatmap_logits": (2, 1, H, W),
+        "heatmap": (2, 1, H, W),
+        "segmentation": (2, 7, H, W),
+        "depth": (2, 1, H, W),
+        "embedding": (2, 128, H // 8, W // 8),
+        "pose": (2, r + 4, H // 8, W // 8),
+    }
+    assert {k: tuple(v.shape) for k, v in out.items()} == expected
+    assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in out.values())
+
+
+@pytest.mark.parametrize("size", [(32, 32), (96, 160), (128, 64)])
+@pytest.mark.parametrize(
+    ("preset", "overrides"),
+    [("paper", {}), ("fast", {}), ("fast", {"dense_head_stride": 8, "shared_heads": False})],
+)
+def test_maps_are_exactly_full_and_one_eighth_resolution(preset, overrides, size):
+    h, w = size
+    net = _tiny(preset, **overrides).eval()
+    with torch.no_grad():
+        out = net(*_inputs(1, h, w))
+    for key in ("heatmap_logits", "heatmap", "segmentation", "depth"):
+        assert out[key].shape[-2:] == (h, w), key
+    for key in ("embedding", "pose"):
+        assert out[key].shape[-2:] == (h // 8, w // 8), key
+
+
+def test_heatmap_is_the_sigmoid_of_the_logits_in_unit_interval():
+    net = _tiny("paper").eval()
+    with torch.no_grad():
+        out = net(*_inputs(2))
+    assert torch.equal(out["heatmap"], torch.sigmoid(out["heatmap_logits"]))
+    assert out["heatmap"].min() >= 0.0 and out["heatmap"].max() <= 1.0
+    assert out["heatmap_logits"].std() > 0  # not a constant map
+
+
+def test_depth_output_is_in_metres_via_depth_scale():
+    """The depth head predicts depth / depth_scale; the net multiplies back (same weights)."""
+    a = _tiny("fast", depth_scale=1.0).eval()
+    b = _tiny("fast", depth_scale=2.0).eval()
+    b.load_state_dict(a.state_dict())
+    rgb, depth = _inputs(1)
+    with torch.no_grad():
+        out_a, out_b = a(rgb, depth), b(rgb, 2.0 * depth)
+    torch.testing.assert_close(out_b["depth"], 2.0 * out_a["depth"])
+    torch.testing.assert_close(out_b["pose"], out_a["pose"])
+
+
+def test_eval_mode_is_deterministic_and_per_image():
+    net = _tiny("paper").eval()
+    rgb, depth = _inputs(3)
+    with torch.no_grad():
+        first, second = net(rgb, depth), net(rgb, depth)
+        alone = net(rgb[1:2], depth[1:2])
+    for key in OUTPUT_KEYS:
+        assert torch.equal(first[key], second[key]), key
+        torch.testing.assert_close(alone[key], first[key][1:2], atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("preset", "overrides"),
+    [
+        ("paper", {}),
+        ("fast", {}),
+        ("fast", {"separable": True, "dense_head_stride": 8}),
+        ("paper", {"block": "basic", "shared_heads": True, "rotation": "6d"}),
+    ],
+)
+def test_gradient_reaches_every_parameter(preset, overrides):
+    net = _tiny(preset, **overrides).train()
+    out = net(*_inputs(2))
+    sum(v.sum() for v in out.values()).backward()
+    missing = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not missing, f"no gradient for {missing}"
+    assert all(torch.isfinite(p.grad).all() for p in net.parameters())
+
+
+def test_inputs_are_cast_and_the_model_moves_with_to():
+    net = _tiny("fast").eval()
+    rgb, depth = _inputs(1)
+    with torch.no_grad():
+        ref = net(rgb, depth)
+        cast = net(rgb.double(), depth.double())  # float64 inputs into a float32 model
+        net64 = net.to(torch.float64)
+        assert net64.rgb_mean.dtype == torch.float64  # the normalisation buffers move too
+        out64 = net64(rgb.double(), depth.double())
+    for key in OUTPUT_KEYS:
+        assert cast[key].dtype == torch.float32
+        torch.testing.assert_close(cast[key], ref[key])
+        torch.testing.assert_close(out64[key].float(), ref[key], atol=1e-4, rtol=1e-4)
+
+
+def test_exports_to_a_static_graph_with_the_same_outputs():
+    """torch.export (what the ONNX exporter builds on) captures the forward, checks skipped."""
+    net = _tiny("paper").eval()
+    rgb, depth = _inputs(1)
+    exported = torch.export.export(net, (rgb, depth), strict=False).module()
+    with torch.no_grad():
+        ref, got = net(rgb, depth), exported(rgb, depth)
+    for key in OUTPUT_KEYS:
+        torch.testing.assert_close(got[key], ref[key])
+
+
+def test_fused_copy_gives_the_same_outputs_without_batchnorm_after_convs():
+    net = _tiny("paper")
+    net.train()
+    with torch.no_grad():  # a few batches so the running statistics are not the identity
+        for seed in range(3):
+            net(*_inputs(2, seed=seed))
+    net.eval()
+    fused = net.fused()
+    assert net.training is False and any(isinstance(m, nn.BatchNorm2d) for m in net.modules())
+    for m in fused.modules():
+        if isinstance(m, nn.Sequential):
+            kinds = [type(c) for c in m]
+            assert not any(a is nn.Conv2d and b is nn.BatchNorm2d for a, b in pairwise(kinds))
+    rgb, depth = _inputs(2, seed=7)
+    with torch.no_grad():
+        ref, got = net(rgb, depth), fused(rgb, depth)
+    for key in OUTPUT_KEYS:
+        torch.testing.assert_close(got[key], ref[key], atol=1e-4, rtol=1e-4)
+
+
+# --------------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------------
+
+
+def _bad_inputs(case: str) -> tuple[torch.Tensor, torch.Tensor]:
+    rgb, depth = _inputs(2)
+    if case == "size":
+        return rgb[..., :90], depth[..., :90]
+    if case == "rgb_channels":
+        return torch.rand(2, 4, H, W), depth
+    if case == "depth_channels":
+        return rgb, depth.expand(2, 3, H, W)
+    if case == "batch":
+        return rgb, depth[:1]
+    if case == "rgb_3d":
+        return rgb[0], depth[0]
+    if case == "uint8":
+        return (rgb * 255).to(torch.uint8), depth
+    if case == "rgb_nan":
+        rgb[1, 2, 5, 7] = float("nan")
+    elif case == "depth_nan":
+        depth[0, 0, 3, 3] = float("nan")
+    elif case == "depth_inf":
+        depth[0, 0, 3, 3] = float("inf")
+    elif case == "rgb_range":
+        rgb = rgb * 255.0
+    elif case == "depth_negative":
+        depth[0, 0, 0, 0] = -0.1
+    return rgb, depth
+
+
+@pytest.mark.parametrize(
+    ("case", "words"),
+    [
+        ("size", ["64 x 90", "multiples of 32"]),
+        ("rgb_channels", ["rgb", "(B, 3, H, W)", "(2, 4, 64, 96)"]),
+        ("depth_channels", ["depth", "(B, 1, H, W)", "(2, 3, 64, 96)"]),
+        ("batch", ["depth", "(2, 1, 64, 96)", "matching rgb"]),
+        ("rgb_3d", ["rgb", "(3, 64, 96)"]),
+        ("uint8", ["rgb", "floating-point", "uint8", "/ 255"]),
+        ("rgb_nan", ["rgb", "NaN"]),
+        ("depth_nan", ["depth", "NaN", "0 for pixels without a reading"]),
+        ("depth_inf", ["depth", "inf"]),
+        ("rgb_range", ["rgb", "[0, 1]"]),
+        ("depth_negative", ["depth", ">= 0"]),
+    ],
+)
+def test_bad_inputs_raise_value_errors_naming_the_problem(case, words):
+    net = _tiny("fast").eval()
+    with pytest.raises(ValueError) as info:
+        net(*_bad_inputs(case))
+    for word in words:
+        assert word in str(info.value), (word, str(info.value))
+
+
+def test_value_checks_can_be_disabled_but_shape_checks_cannot():
+    net = _tiny("fast", check_inputs=False).eval()
+    with torch.no_grad():
+        out = net(*_bad_inputs("rgb_range"))  # values are not read
+    assert out["heatmap"].shape == (2, 1, H, W)
+    with pytest.raises(ValueError, match="multiples of 32"):
+        net(*_bad_inputs("size"))
+
+
+# --------------------------------------------------------------------------------------------
+# FLOPs
+# --------------------------------------------------------------------------------------------
+
+
+def test_flops_of_a_hand_made_conv_linear_and_transposed_conv():
+    conv = nn.Conv2d(3, 8, kernel_size=3, stride=2, padding=1)
+    assert count_flops(conv, torch.rand(2, 3, 32, 48)).total == 2 * 3 * 8 * 3 * 3 * 16 * 24 * 2
+    depthwise = nn.Conv2d(8, 16, kernel_size=5, padding=2, groups=8)
+    assert count_flops(depthwise, torch.rand(1, 8, 10, 10)).total == 2 * 1 * 16 * 25 * 100
+    linear = nn.Linear(10, 7)
+    assert count_flops(linear, torch.rand(4, 5, 10)).total == 2 * 10 * 7 * 20
+    up = nn.ConvTranspose2d(4, 6, kernel_size=2, stride=2)
+    assert count_flops(up, torch.rand(1, 4, 5, 5)).total == 2 * 4 * 6 * 4 * 25
+    assert module_flops(nn.ReLU(), (torch.rand(3),), torch.rand(3)) == 0
+
+
+def test_flops_count_every_call_and_group_by_module_name():
+    class Twice(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.conv = nn.Conv2d(4, 4, 1)
+            self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * 6 * 6, 3))
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return self.head(self.conv(self.conv(x)))
+
+    count = count_flops(Twice(), torch.rand(1, 4, 6, 6))
+    conv, linear = 2 * 4 * 4 * 36, 2 * 144 * 3
+    assert count.by_module == {"conv": 2 * conv, "head.1": linear}
+    assert count.by_prefix(1) == {"conv": 2 * conv, "head": linear}
+    assert count.total == 2 * conv + linear
+
+
+def test_flops_of_the_presets_at_640x480():
+    rgb, depth = torch.rand(1, 3, 480, 640), torch.rand(1, 1, 480, 640)
+    paper = count_flops(SceneGraspNet.from_preset("paper").eval(), rgb, depth)
+    fast = count_flops(SceneGraspNet.from_preset("fast").eval(), rgb, depth)
+    # The published network costs about 15.5 GFLOP at 640x480; ours: 15.55.
+    assert paper.total / 1e9 == pytest.approx(15.55, abs=0.05)
+    groups = paper.by_prefix(1)
+    assert set(groups) == {"rgb_stem", "depth_stem", "trunk", "fpn", "dense_heads", "cell_heads"}
+    assert sum(groups.values()) == paper.total
+    assert fast.total / 1e9 < 2.5
+    assert not math.isclose(paper.total, fast.total)
+
+
+# --------------------------------------------------------------------------------------------
+# Presets, configs, pose layout
+# --------------------------------------------------------------------------------------------
+
+
+def test_paper_preset_is_the_published_layout():
+    cfg = SceneGraspNetConfig.paper()
+    assert cfg == SceneGraspNetConfig()
+    assert (cfg.block, cfg.blocks_per_stage, cfg.stage_widths) == (
+        "bottleneck",
+        (3, 4, 6, 3),
+        (64, 128, 256, 512),
+    )
+    net = SceneGraspNet(cfg)
+    assert len(net.dense_heads.merges) == 3 and len(net.cell_heads.merges) == 2  # one per output
+    assert net.fpn.strides == (4, 8, 16, 32)
+    fast = SceneGraspNet.from_preset("fast")
+    assert len(fast.dense_heads.merges) == 1 and len(fast.cell_heads.merges) == 1
+
+
+@pytest.mark.parametrize("preset", ["paper", "fast"])
+def test_hydra_config_of_each_preset_composes_and_instantiates(preset):
+    cfg = OmegaConf.load(config_dir() / "scene_net" / f"{preset}.yaml")
+    net = instantiate(cfg)
+    assert isinstance(net, SceneGraspNet)
+    assert net.config == preset_config(preset)  # the YAML and the classmethod agree
+    with torch.no_grad():
+        out = net.eval()(*_inputs(1, 32, 64))
+    assert out["pose"].shape == (1, 13, 4, 8)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"block": "dense"}, "block"),
+        ({"rotation": "quat"}, "rotation"),
+        ({"blocks_per_stage": (2, 2, 2)}, "blocks_per_stage"),
+        ({"stage_widths": (64, 0, 256, 512)}, "stage_widths"),
+        ({"fpn_channels": 0}, "fpn_channels"),
+        ({"dense_head_stride": 2}, "dense_head_stride"),
+        ({"depth_scale": 0.0}, "depth_scale"),
+        ({"rgb_std": (0.2, 0.2)}, "rgb_std"),
+    ],
+)
+def test_config_refuses_bad_values(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        SceneGraspNetConfig(**overrides)
+
+
+def test_config_from_a_mapping_refuses_unknown_fields_and_presets_by_name():
+    net = SceneGraspNet({**TINY["fast"], "stage_widths": [8, 16, 16, 32]})  # lists accepted
+    assert net.config.stage_widths == (8, 16, 16, 32)
+    with pytest.raises(ConfigError, match="fpn_chanels"):
+        SceneGraspNet({"fpn_chanels": 32})
+    with pytest.raises(ValueError, match="preset"):
+        preset_config("huge")
+
+
+@pytest.mark.parametrize("rotation", ["9d", "6d"])
+def test_split_pose_reads_the_channel_layout(rotation):
+    r = 9 if rotation == "9d" else 6
+    pose = torch.randn(5, 4, r + 4)
+    parts = split_pose(pose, rotation)
+    assert parts.rotation.shape == (5, 4, 3, 3)
+    torch.testing.assert_close(torch.linalg.det(parts.rotation), torch.ones(5, 4))
+    assert torch.equal(parts.translation, pose[..., r : r + 3])
+    assert torch.equal(parts.scale, pose[..., r + 3])
+    with pytest.raises(ValueError, match=f"{r + 4}"):
+        split_pose(torch.randn(5, r + 3), rotation)
