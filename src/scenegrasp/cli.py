@@ -95,6 +95,9 @@ COMMANDS: tuple[Command, ...] = (
     Command("train", "shapegrasp", "train_shapegrasp",
             "scenegrasp.training.train:train_shapegrasp",
             "train the stage-1 shape-grasp auto-encoder"),
+    Command("train", "scenegrasp", "train_scenegrasp",
+            "scenegrasp.training.train_scene:train_scenegrasp",
+            "train the stage-2 scene network (SceneGrasp-Net)"),
 )  # fmt: skip
 
 

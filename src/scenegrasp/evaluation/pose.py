@@ -648,6 +648,8 @@ def _greedy(allowed: np.ndarray, orders: np.ndarray, n_gt: int) -> tuple[np.ndar
     n_thr, n_pred = allowed.shape[:2]
     pred_match = np.full((n_thr, n_pred), -1, dtype=np.int64)
     taken = np.zeros((n_thr, n_gt), dtype=bool)
+    if n_gt == 0:  # a predicted class absent from this frame's GT: every prediction unmatched
+        return pred_match, taken
     rows = np.arange(n_thr)
     for i in range(n_pred):
         order = orders[i]

@@ -37,7 +37,7 @@ import logging
 import math
 import os
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -127,8 +127,17 @@ def config_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[s
     ]
 
 
-def check_resume(ckpt_path: Path, module: Any, run_config: Mapping[str, Any]) -> int:
+def check_resume(
+    ckpt_path: Path,
+    module: Any,
+    run_config: Mapping[str, Any],
+    check_model: Callable[[Mapping[str, Any], Any, str], None] | None = None,
+) -> int:
     """Check that ``ckpt_path`` can be resumed with this config; return its logging step.
+
+    Args:
+        check_model: ``(checkpoint, expected model config, source)`` raising ``ValueError``
+            when the checkpoint holds another model; default: the stage-1 auto-encoder check.
 
     Raises:
         ConfigError: the checkpoint's model config differs from ``module.model_config``.
@@ -139,9 +148,10 @@ def check_resume(ckpt_path: Path, module: Any, run_config: Mapping[str, Any]) ->
         read_checkpoint,
     )
 
+    check = check_model if check_model is not None else check_checkpoint_model_config
     try:
         ckpt = read_checkpoint(ckpt_path)
-        check_checkpoint_model_config(ckpt, module.model_config, str(ckpt_path))
+        check(ckpt, module.model_config, str(ckpt_path))
     except ValueError as exc:
         raise ConfigError(f"cannot resume: {exc}") from exc
     old = (ckpt.get(CHECKPOINT_KEY) or {}).get("run_config")

@@ -436,3 +436,19 @@ def test_ddp_gloo_two_processes_match_one_process():
         for key, value in scalar_metrics(want).items():
             assert got[rank][key] == pytest.approx(value, nan_ok=True), (rank, key)
     assert 0 < want["iou50"] < 100
+
+
+def test_a_prediction_of_a_class_absent_from_the_frame_is_a_false_positive():
+    """Frame 0 holds a camera and a (wrong) mug prediction; frame 1 holds the mug. The stray mug
+    in frame 0 must not crash the matching and counts as a false positive of the mug class."""
+    size = np.array([0.6, 0.5, 0.62])
+    R, t = np.eye(3), np.array([0.0, 0.0, 1.0])
+    mug = CATEGORIES["mug"].nocs_id
+    gts = [GTFrame("f0", [GTObject(CAMERA, R, t, 0.25, size)]),
+           GTFrame("f1", [GTObject(mug, R, t, 0.25, size, handle_visible=True)])]  # fmt: skip
+    preds = [FramePrediction("f0", [_obj(CAMERA, R, t, 0.25, size, 0.9),
+                                    _obj(mug, R, t + np.array([0.3, 0, 0]), 0.25, size, 0.95)]),
+             FramePrediction("f1", [_obj(mug, R, t, 0.25, size, 0.5)])]  # fmt: skip
+    res = evaluate_pose(PredictionSet.from_frames(preds, method="stray"), gts)
+    assert res["iou50/camera"] == pytest.approx(100.0)
+    assert res["iou50/mug"] == pytest.approx(50.0)  # FP ranked first, then the TP: AP 1/2

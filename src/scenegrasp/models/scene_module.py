@@ -1,0 +1,431 @@
+"""Stage 2 as a LightningModule: SceneGrasp-Net, its loss, LR schedule and validation pose mAP.
+
+:class:`SceneGraspModule` wraps :class:`~scenegrasp.models.scene_net.network.SceneGraspNet`
+(``module.net``) and adds what training needs (REFERENCE section 5):
+
+* ``training_step``: :func:`~scenegrasp.losses.scene.scene_loss`, logged per step as
+  ``train/loss``, ``train/loss_heatmap``, ..., ``train/pose_rotation`` (unweighted parts);
+* ``validation_step`` / ``test_step``: the same terms as ``<split>/<term>`` (epoch means) and,
+  with ``val_pose_map``, the NOCS pose mAP (:class:`~scenegrasp.evaluation.pose_metric.
+  PoseMAP`) of the detections of :func:`~scenegrasp.models.scene_net.decode.decode_batch`
+  against the batch's ``gt_*`` instance table, logged at the epoch's end as
+  ``<split>/iou50``, ``<split>/10deg10cm``, ... No shape is decoded: a detection's box is a
+  cube of diagonal ``scale`` (so IoU is approximate; the deg/cm pose metrics are exact);
+* ``configure_optimizers``: optimiser and scheduler from plain ``_target_`` mappings (as
+  stage 1); :class:`WarmupPolynomialLR` (linear warm-up, then ``(1 - p)^power``) gets its
+  ``total_steps`` (``null``) from the trainer and ``warmup_epochs`` turned into steps.
+
+Hyper-parameters are plain containers; every checkpoint carries a ``"scenegrasp"`` entry with
+the network config (``model_config``) and the run's config, so :func:`load_scene_weights`
+(``init_from``: weights only) and resuming can refuse a checkpoint of another network, naming
+the differing fields and tensors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch import Tensor, nn
+from torch.optim.lr_scheduler import LRScheduler
+
+import scenegrasp
+from scenegrasp.config import dataclass_from_config
+from scenegrasp.evaluation.pose import GTFrame, GTObject
+from scenegrasp.evaluation.pose_metric import PoseMAP, scalar_metrics
+from scenegrasp.evaluation.predictions import FramePrediction, PredictedObject
+from scenegrasp.losses.scene import SceneLossConfig, scene_loss
+from scenegrasp.models.scene_net.decode import Detections, decode_batch
+from scenegrasp.models.scene_net.network import SceneGraspNet, SceneGraspNetConfig
+from scenegrasp.models.shape_grasp_module import (
+    CHECKPOINT_KEY,
+    _build,
+    _factory_spec,
+    _plain,
+    _scalar,
+    read_checkpoint,
+)
+
+__all__ = [
+    "SceneGraspModule",
+    "WarmupPolynomialLR",
+    "check_scene_checkpoint_config",
+    "gt_frames_from_batch",
+    "load_scene_weights",
+    "net_config_differences",
+    "predictions_from_detections",
+]
+
+CHECKPOINT_FORMAT_VERSION = 1
+#: Network-config fields that do not change the weights (not compared on load).
+RUNTIME_ONLY_FIELDS = frozenset({"check_inputs"})
+DEFAULT_OPTIMIZER: dict[str, Any] = {"_target_": "torch.optim.Adam", "lr": 6e-4}
+#: Canonical extents of the box a detection without a decoded shape gets: a unit-diagonal cube.
+CUBE_SIZE = np.full(3, 1.0 / math.sqrt(3.0))
+NET_PREFIX = "net."
+
+
+# --------------------------------------------------------------------------------------------
+# LR schedule
+# --------------------------------------------------------------------------------------------
+
+
+class WarmupPolynomialLR(LRScheduler):
+    """Linear warm-up from ``warmup_start_factor`` to 1 over ``warmup_steps``, then polynomial
+    decay ``(1 - (step - warmup) / (total - warmup)) ** power`` down to ``min_factor``.
+
+    Stepped once per optimiser step (``scheduler_interval: step``). Its state (``last_epoch``
+    and the settings) is plain numbers: checkpoints load with ``weights_only``.
+    """
+
+    def __init__(
+        self,
+        optimizer: torch.optim.Optimizer,
+        total_steps: int,
+        warmup_steps: int = 0,
+        power: float = 0.9,
+        warmup_start_factor: float = 1e-3,
+        min_factor: float = 0.0,
+        last_epoch: int = -1,
+    ) -> None:
+        if int(total_steps) < 1 or not 0 <= int(warmup_steps) <= int(total_steps):
+            raise ValueError(
+                f"need total_steps >= 1 and 0 <= warmup_steps <= total_steps, got "
+                f"{total_steps}, {warmup_steps}"
+            )
+        self.total_steps = int(total_steps)
+        self.warmup_steps = int(warmup_steps)
+        self.power = float(power)
+        self.warmup_start_factor = float(warmup_start_factor)
+        self.min_factor = float(min_factor)
+        super().__init__(optimizer, last_epoch)
+
+    def factor(self, step: int) -> float:
+        """The LR multiplier after ``step`` optimiser steps."""
+        if step < self.warmup_steps:
+            a = step / self.warmup_steps
+            return self.warmup_start_factor + (1.0 - self.warmup_start_factor) * a
+        span = max(self.total_steps - self.warmup_steps, 1)
+        progress = min(max(step - self.warmup_steps, 0) / span, 1.0)
+        return max((1.0 - progress) ** self.power, self.min_factor)
+
+    def get_lr(self) -> list[float]:  # type: ignore[override]
+        f = self.factor(self.last_epoch)
+        return [float(base) * f for base in self.base_lrs]
+
+
+# --------------------------------------------------------------------------------------------
+# Ground truth and predictions of a batch (for PoseMAP)
+# --------------------------------------------------------------------------------------------
+
+
+def gt_frames_from_batch(batch: Mapping[str, Any]) -> list[GTFrame]:
+    """The batch's padded ``gt_*`` instance tables (B, M, ...) as one :class:`GTFrame` per image.
+
+    The evaluation rotation is ``gt_rotation_raw`` (symmetric objects are handled by the
+    metric); a NaN ``gt_size`` becomes the unit-diagonal cube.
+    """
+    valid = batch["gt_valid"].bool().cpu().numpy()
+    arrays = {k: batch[f"gt_{k}"].detach().cpu().numpy() for k in
+              ("class_id", "rotation_raw", "translation", "scale", "size", "handle_visible")}  # fmt: skip
+    ids = batch.get("frame_id") or [str(i) for i in range(valid.shape[0])]
+    frames = []
+    for b in range(valid.shape[0]):
+        objects = []
+        for m in np.flatnonzero(valid[b]):
+            size = arrays["size"][b, m].astype(np.float64)
+            hv = int(arrays["handle_visible"][b, m])
+            objects.append(GTObject(
+                class_id=int(arrays["class_id"][b, m]),
+                rotation=arrays["rotation_raw"][b, m].astype(np.float64),
+                translation=arrays["translation"][b, m].astype(np.float64),
+                scale=float(arrays["scale"][b, m]),
+                size=size if np.isfinite(size).all() else CUBE_SIZE.copy(),
+                handle_visible=None if hv < 0 else bool(hv),
+            ))  # fmt: skip
+        frames.append(GTFrame(str(ids[b]), objects))
+    return frames
+
+
+def predictions_from_detections(
+    detections: Sequence[Detections], frame_ids: Sequence[str]
+) -> list[FramePrediction]:
+    """One :class:`FramePrediction` per image; each object's box is :data:`CUBE_SIZE` x scale."""
+    frames = []
+    for det, frame_id in zip(detections, frame_ids, strict=True):
+        d = det.to("cpu")
+        objects = [
+            PredictedObject(
+                class_id=int(d.class_id[k]),
+                score=float(d.score[k]),
+                rotation=d.rotation[k].double().numpy(),
+                translation=d.translation[k].double().numpy(),
+                scale=float(d.scale[k]),
+                size=CUBE_SIZE.copy(),
+            )
+            for k in range(len(d))
+        ]
+        frames.append(FramePrediction(str(frame_id), objects))
+    return frames
+
+
+# --------------------------------------------------------------------------------------------
+# The module
+# --------------------------------------------------------------------------------------------
+
+
+def _net_config(value: SceneGraspNetConfig | Mapping[str, Any] | None) -> SceneGraspNetConfig:
+    return dataclass_from_config(SceneGraspNetConfig, value, "scene_net")
+
+
+class SceneGraspModule(pl.LightningModule):
+    """Training wrapper of :class:`SceneGraspNet`; see the module docstring.
+
+    Args:
+        net_config: :class:`SceneGraspNetConfig` or a mapping of its fields (``None``: paper).
+        loss_config: :class:`~scenegrasp.losses.scene.SceneLossConfig` or a mapping.
+        optimizer: ``{"_target_": "torch.optim.Adam", "lr": 6e-4, ...}``; default Adam 6e-4.
+        scheduler: the same for an LR scheduler, or ``None``. For :class:`WarmupPolynomialLR`
+            ``total_steps: null`` is the trainer's estimated optimiser steps and
+            ``warmup_epochs`` (instead of ``warmup_steps``) is converted into steps.
+        scheduler_interval: ``"step"`` or ``"epoch"``.
+        val_pose_map: compute the pose mAP in validation and test.
+        decode: keyword arguments of :func:`decode_batch` (``threshold``, ``min_distance``,
+            ``max_peaks``, ``class_window``).
+        shape_checkpoint: a stage-1 checkpoint (kept in the hyper-parameters for decoding
+            shapes later; not used in training).
+    """
+
+    def __init__(
+        self,
+        net_config: SceneGraspNetConfig | Mapping[str, Any] | None = None,
+        loss_config: SceneLossConfig | Mapping[str, Any] | None = None,
+        optimizer: Mapping[str, Any] | Callable[..., Any] | None = None,
+        scheduler: Mapping[str, Any] | Callable[..., Any] | None = None,
+        scheduler_interval: str = "step",
+        val_pose_map: bool = False,
+        decode: Mapping[str, Any] | None = None,
+        shape_checkpoint: str | None = None,
+    ) -> None:
+        super().__init__()
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(
+                f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}"
+            )
+        self.model_config = _net_config(net_config)
+        self.loss_config = dataclass_from_config(SceneLossConfig, loss_config, "loss")
+        self.save_hyperparameters(
+            {
+                "net_config": _plain(self.model_config),
+                "loss_config": _plain(self.loss_config),
+                "optimizer": _factory_spec(optimizer, "optimizer") or dict(DEFAULT_OPTIMIZER),
+                "scheduler": _factory_spec(scheduler, "scheduler"),
+                "scheduler_interval": scheduler_interval,
+                "val_pose_map": bool(val_pose_map),
+                "decode": _plain(decode) if decode is not None else {},
+                "shape_checkpoint": None if shape_checkpoint is None else str(shape_checkpoint),
+            }
+        )
+        self.net = SceneGraspNet(self.model_config)
+        self.val_pose = PoseMAP() if val_pose_map else None
+        self.test_pose = PoseMAP() if val_pose_map else None
+        #: the run's resolved config (plain dict), saved into checkpoints; set by the train task
+        self.run_config: dict[str, Any] | None = None
+
+    # ---------------------------------------------------------------------------------------
+    def forward(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
+        """(B, 3, H, W) RGB in [0, 1], (B, 1, H, W) depth (m) -> the network's output maps."""
+        return self.net(rgb, depth)
+
+    def _loss(self, batch: Mapping[str, Any]) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+        outputs = self.net(batch["rgb"], batch["depth"])
+        return outputs, scene_loss(outputs, batch, self.loss_config, self.model_config.rotation)
+
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        _, terms = self._loss(batch)
+        n = int(batch["rgb"].shape[0])
+        self.log("train/loss", _scalar(terms["loss"]), prog_bar=True, on_step=True,
+                 on_epoch=False, batch_size=n)  # fmt: skip
+        self.log_dict({f"train/{k}": _scalar(v) for k, v in terms.items() if k != "loss"},
+                      on_step=True, on_epoch=False, batch_size=n)  # fmt: skip
+        return terms["loss"]
+
+    def _eval_step(self, batch: Mapping[str, Any], split: str) -> None:
+        outputs, terms = self._loss(batch)
+        n = int(batch["rgb"].shape[0])
+        self.log(f"{split}/loss", _scalar(terms["loss"]), on_step=False, on_epoch=True,
+                 prog_bar=split == "val", batch_size=n, sync_dist=True)  # fmt: skip
+        self.log_dict({f"{split}/{k}": _scalar(v) for k, v in terms.items() if k != "loss"},
+                      on_step=False, on_epoch=True, batch_size=n, sync_dist=True)  # fmt: skip
+        metric = self._pose_metric(split)
+        if metric is not None:
+            detached = {k: v.detach() for k, v in outputs.items()}
+            detections = decode_batch(detached, self.model_config.rotation,
+                                      **self.hparams["decode"])  # fmt: skip
+            gt = gt_frames_from_batch(batch)
+            metric.update(predictions_from_detections(detections, [g.frame_id for g in gt]), gt)
+
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._eval_step(batch, "val")
+
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._eval_step(batch, "test")
+
+    def _pose_metric(self, split: str) -> PoseMAP | None:
+        return self.val_pose if split == "val" else self.test_pose
+
+    def _log_pose(self, split: str) -> None:
+        metric = self._pose_metric(split)
+        if metric is None or not metric.update_called:
+            return
+        values = scalar_metrics(metric.compute())
+        values.pop("num_frames", None)
+        values.pop("num_missing_frames", None)
+        self.log_dict({f"{split}/{k}": v for k, v in values.items()}, sync_dist=False)
+        metric.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_pose("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_pose("test")
+
+    # ---------------------------------------------------------------------------------------
+    def _scheduler_spec(self) -> dict[str, Any] | None:
+        """The scheduler spec with ``total_steps: null`` / ``warmup_epochs`` resolved."""
+        spec = self.hparams["scheduler"]
+        if spec is None:
+            return None
+        spec = dict(spec)
+        if not str(spec["_target_"]).endswith("WarmupPolynomialLR"):
+            return spec
+        trainer = self.trainer
+        total = int(trainer.estimated_stepping_batches)
+        if spec.get("total_steps") is None:
+            spec["total_steps"] = max(total, 1)
+        if "warmup_epochs" in spec:
+            epochs = float(spec.pop("warmup_epochs") or 0.0)
+            per_epoch = total / max(int(trainer.max_epochs or 1), 1)
+            if trainer.max_epochs is None or trainer.max_epochs < 0:
+                batches = trainer.num_training_batches
+                per_epoch = batches / max(trainer.accumulate_grad_batches, 1)
+            spec["warmup_steps"] = min(round(epochs * per_epoch), spec["total_steps"])
+        return spec
+
+    def configure_optimizers(self) -> Any:
+        optimizer = _build(self.hparams["optimizer"], self.parameters())
+        spec = self._scheduler_spec()
+        if spec is None:
+            return optimizer
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {
+                "scheduler": _build(spec, optimizer),
+                "interval": self.hparams["scheduler_interval"],
+                "frequency": 1,
+                "name": "train/lr",
+            },
+        }
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint[CHECKPOINT_KEY] = {
+            "format_version": CHECKPOINT_FORMAT_VERSION,
+            "scenegrasp_version": scenegrasp.__version__,
+            "kind": "scenegrasp_net",
+            "model_config": _plain(self.model_config),
+            "run_config": self.run_config,
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+def _fields(config: SceneGraspNetConfig | Mapping[str, Any]) -> dict[str, Any]:
+    net = _net_config(config) if not isinstance(config, SceneGraspNetConfig) else config
+    values = {f.name: getattr(net, f.name) for f in dataclasses.fields(net)}
+    return {k: v for k, v in values.items() if k not in RUNTIME_ONLY_FIELDS}
+
+
+def net_config_differences(
+    saved: SceneGraspNetConfig | Mapping[str, Any],
+    expected: SceneGraspNetConfig | Mapping[str, Any],
+) -> list[str]:
+    """``"field: checkpoint A, expected B"`` for every differing network-config field."""
+    a, b = _fields(saved), _fields(expected)
+    return [f"{k}: checkpoint {a[k]!r}, expected {b[k]!r}" for k in sorted(a) if a[k] != b[k]]
+
+
+def _checkpoint_net_config(ckpt: Mapping[str, Any], source: str) -> dict[str, Any]:
+    entry = ckpt.get(CHECKPOINT_KEY)
+    if isinstance(entry, Mapping) and isinstance(entry.get("model_config"), Mapping):
+        return dict(entry["model_config"])
+    hparams = ckpt.get("hyper_parameters")
+    if isinstance(hparams, Mapping) and isinstance(hparams.get("net_config"), Mapping):
+        return dict(hparams["net_config"])
+    raise ValueError(f"{source} is not a SceneGrasp-Net checkpoint (no network config)")
+
+
+def check_scene_checkpoint_config(
+    ckpt: Mapping[str, Any], expected: SceneGraspNetConfig | Mapping[str, Any], source: str
+) -> None:
+    """Raise ``ValueError`` naming every field where the checkpoint's network config differs."""
+    try:
+        diff = net_config_differences(_checkpoint_net_config(ckpt, source), expected)
+    except (TypeError, ValueError) as exc:  # e.g. a stage-1 checkpoint's fields
+        raise ValueError(f"{source} is not a SceneGrasp-Net checkpoint: {exc}") from exc
+    if diff:
+        raise ValueError(
+            f"{source} was trained with a different network config: " + "; ".join(diff)
+        )
+
+
+def _tensor_problems(net: nn.Module, state: Mapping[str, Tensor]) -> list[str]:
+    own = net.state_dict()
+    lines = [
+        f"{k}: checkpoint {tuple(v.shape)}, model {tuple(own[k].shape)}"
+        for k, v in state.items()
+        if k in own and tuple(own[k].shape) != tuple(v.shape)
+    ]
+    lines += [f"{k}: missing from the checkpoint" for k in own if k not in state]
+    lines += [f"{k}: not in the model" for k in state if k not in own]
+    return lines
+
+
+def load_scene_weights(
+    net: SceneGraspNet, path: str | os.PathLike[str], map_location: Any = "cpu"
+) -> SceneGraspNet:
+    """Load a stage-2 training checkpoint's network weights (only) into ``net``.
+
+    Raises:
+        ValueError: the checkpoint holds another network (the differing config fields and the
+            tensors whose shapes differ, are missing or are extra are named), or no weights.
+    """
+    ckpt = read_checkpoint(path, map_location)
+    source = str(path)
+    state = {
+        k[len(NET_PREFIX) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(NET_PREFIX)
+    }
+    if not state:
+        raise ValueError(f"{source} holds no SceneGrasp-Net weights (no '{NET_PREFIX}*' tensors)")
+    problems = _tensor_problems(net, state)
+    if problems:
+        try:
+            fields = net_config_differences(_checkpoint_net_config(ckpt, source), net.config)
+        except (TypeError, ValueError):
+            fields = []
+        more = f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""
+        raise ValueError(
+            f"cannot load the weights of {source}: "
+            + (f"network config differs: {'; '.join(fields)}; " if fields else "")
+            + "tensors: " + "; ".join(problems[:8]) + more
+        )  # fmt: skip
+    net.load_state_dict(state, strict=True)
+    return net

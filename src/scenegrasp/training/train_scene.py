@@ -1,0 +1,155 @@
+"""``scenegrasp train scenegrasp``: fit SceneGrasp-Net (stage 2), test its best checkpoint.
+
+:func:`train_scenegrasp` is the whole task, a pure function of its config (``conf/
+train_scenegrasp.yaml``), built from the stage-1 task's pieces (:mod:`scenegrasp.training.
+train`: checkpoint resolution, resume checks, loggers, callbacks, the fit summary). It seeds
+everything, instantiates the :class:`~scenegrasp.data.scene_data.SceneDataModule` (``data``),
+the :class:`~scenegrasp.models.scene_module.SceneGraspModule` (``model``, with the network of
+``scene_net.config`` and the ``loss``), loggers, callbacks and the Trainer, optionally loads
+``init_from`` weights, fits, tests the best checkpoint and writes into the run folder::
+
+    config.yaml               the resolved config
+    checkpoints/last.ckpt     after every validation (what ckpt_path=last resumes from)
+    checkpoints/epochNNN-stepNNNNNN.ckpt   the best by callbacks.model_checkpoint.monitor
+    csv/metrics.csv           train/*, val/*, test/* (logger=csv)
+    metrics.json              the test metrics of the best checkpoint, its path, steps, epochs
+
+Resuming works as in stage 1 (the same command with ``hydra.run.dir=<run folder>``): a
+checkpoint of another network config is refused naming the differing fields.
+
+``init_from=<ckpt>`` (e.g. ``experiment=finetune_real``) loads a stage-2 checkpoint's network
+weights only (no optimiser, schedule or step count) before a NEW run; a run that resumes from
+its own ``last.ckpt`` ignores it (the checkpoint holds the fine-tuned weights already).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from scenegrasp.config import ConfigError
+from scenegrasp.training.train import (
+    METRICS_FORMAT_VERSION,
+    _checkpoint_dir,
+    _finish_wandb,
+    _fit_state,
+    _json_value,
+    _relative,
+    build_callbacks,
+    build_loggers,
+    check_resume,
+    resolve_ckpt_path,
+)
+from scenegrasp.utils.io import resolved_container, write_json_atomic, write_resolved_config
+
+log = logging.getLogger(__name__)
+
+__all__ = ["train_scenegrasp"]
+
+
+def _check_config(cfg: DictConfig) -> None:
+    """Fail early, with the fix named, on a missing root or mismatched embedding sizes."""
+    root = cfg.data.get("root")
+    if root is not None and not Path(str(root)).is_dir():
+        raise ConfigError(
+            f"scene root not found: data.root={root}; make one with `scenegrasp generate "
+            "scenes` or point data.root at a NOCS root"
+        )
+    net_dim = int(cfg.scene_net.config.embedding_dim)
+    data_dim = int((cfg.data.get("target") or {}).get("embedding_dim", 128))
+    if net_dim != data_dim:
+        raise ConfigError(
+            f"scene_net.config.embedding_dim={net_dim} differs from data.target.embedding_dim="
+            f"{data_dim} (the stage-1 embedding size): set both to the same value"
+        )
+
+
+def _init_weights(module: Any, path: Any) -> None:
+    from scenegrasp.models.scene_module import load_scene_weights
+
+    try:
+        load_scene_weights(module.net, Path(str(path)).expanduser())
+    except (FileNotFoundError, ValueError) as exc:
+        raise ConfigError(f"init_from={path}: {exc}") from exc
+    log.info("network weights initialised from %s", path)
+
+
+def train_scenegrasp(cfg: DictConfig) -> dict[str, Any]:
+    """Fit SceneGrasp-Net from ``cfg`` and test its best checkpoint.
+
+    Returns:
+        what ``metrics.json`` holds (as :func:`~scenegrasp.training.train.train_shapegrasp`):
+        ``test``, ``best_checkpoint``, ``last_checkpoint``, ``monitor``, ``best_score``,
+        ``global_step``, ``epochs``, ``resumed_from``, ``init_from``, ``run_dir``.
+    """
+    import lightning.pytorch as pl
+    from hydra.utils import instantiate
+
+    from scenegrasp.models.scene_module import check_scene_checkpoint_config
+
+    run_dir = Path(str(cfg.paths.output_dir)).resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(cfg, run_dir / "config.yaml")
+    run_config = resolved_container(cfg)
+    _check_config(cfg)
+    pl.seed_everything(int(cfg.seed), workers=True)
+
+    datamodule = instantiate(cfg.data)
+    module = instantiate(
+        cfg.model,
+        net_config=OmegaConf.to_container(cfg.scene_net.config, resolve=True),
+        loss_config=OmegaConf.to_container(cfg.loss, resolve=True),
+        _recursive_=False,
+    )
+    module.run_config = run_config
+
+    ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), _checkpoint_dir(cfg, run_dir))
+    resume_step = None
+    if ckpt_path is not None:
+        resume_step = check_resume(ckpt_path, module, run_config, check_scene_checkpoint_config)
+    init_from = cfg.get("init_from")
+    if init_from and ckpt_path is None:
+        _init_weights(module, init_from)
+
+    loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
+    callbacks = build_callbacks(cfg.get("callbacks"))
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    test: dict[str, Any] = {}
+    try:
+        for logger in trainer.loggers:
+            logger.log_hyperparams(run_config)
+        with warnings.catch_warnings():
+            if ckpt_path is not None:
+                warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+
+        fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
+        best = fit["best"]
+        if cfg.get("test", True) and cfg.data.get("test_split"):
+            if not best:
+                log.warning("no best checkpoint (checkpointing off?): testing the final weights")
+            results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
+            test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
+        summary = {
+            "format_version": METRICS_FORMAT_VERSION,
+            "run_dir": str(run_dir),
+            "test": test,
+            "best_checkpoint": _relative(best, run_dir),
+            "last_checkpoint": _relative(fit["last"], run_dir),
+            "monitor": getattr(trainer.checkpoint_callback, "monitor", None),
+            "best_score": _json_value(fit["best_score"]),
+            "global_step": fit["global_step"],
+            "epochs": fit["epochs"],
+            "resumed_from": _relative(ckpt_path, run_dir),
+            "init_from": None if not init_from or ckpt_path else str(init_from),
+        }
+        if trainer.is_global_zero:
+            write_json_atomic(run_dir / "metrics.json", summary)
+    finally:
+        _finish_wandb(loggers)
+    log.info("test metrics: %s", test)
+    return summary

@@ -1,0 +1,194 @@
+"""The stage-2 loss against hand computations, slow loops, and its masks' gradients."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from scenegrasp.losses.scene import (
+    LOSS_TERMS,
+    SceneLossConfig,
+    depth_loss,
+    encode_pose_target,
+    heatmap_loss,
+    masked_l1,
+    scene_loss,
+    segmentation_loss,
+)
+from scenegrasp.models.scene_net.rotation import rotation_to_output
+
+B, H, W, S, E = 2, 16, 24, 8, 5
+h, w = H // S, W // S
+
+
+def _random_rotations(n: int, gen: torch.Generator) -> torch.Tensor:
+    q, _ = torch.linalg.qr(torch.randn(n, 3, 3, generator=gen, dtype=torch.float64))
+    q = q * torch.sign(torch.linalg.det(q))[:, None, None]
+    return q.float()
+
+
+def _batch(gen: torch.Generator, field_fraction: float = 0.4) -> dict[str, torch.Tensor]:
+    field_mask = torch.rand(B, h, w, generator=gen) < field_fraction
+    field_mask[0, 0, 0] = True
+    embedding_mask = field_mask & (torch.rand(B, h, w, generator=gen) < 0.7)
+    embedding_mask[0, 0, 0] = True
+    rot = _random_rotations(B * h * w, gen).reshape(B, h, w, 9).permute(0, 3, 1, 2)
+    t = torch.randn(B, 3, h, w, generator=gen)
+    s = torch.rand(B, 1, h, w, generator=gen) * 0.3
+    pose = torch.cat((rot, t, s), 1) * field_mask[:, None]
+    depth_target = torch.rand(B, 1, H, W, generator=gen) * 2
+    depth_target[torch.rand(B, 1, H, W, generator=gen) < 0.3] = 0.0
+    return {
+        "heatmap": torch.rand(B, 1, H, W, generator=gen),
+        "segmentation": torch.randint(0, 7, (B, H, W), generator=gen),
+        "depth_target": depth_target,
+        "embedding": torch.randn(B, E, h, w, generator=gen) * embedding_mask[:, None],
+        "pose": pose,
+        "field_mask": field_mask,
+        "embedding_mask": embedding_mask,
+    }
+
+
+def _outputs(gen: torch.Generator, r: int = 9, grad: bool = False) -> dict[str, torch.Tensor]:
+    logits = torch.randn(B, 1, H, W, generator=gen)
+    out = {
+        "heatmap_logits": logits,
+        "segmentation": torch.randn(B, 7, H, W, generator=gen),
+        "depth": torch.rand(B, 1, H, W, generator=gen) * 3,
+        "embedding": torch.randn(B, E, h, w, generator=gen),
+        "pose": torch.randn(B, r + 4, h, w, generator=gen),
+    }
+    if grad:
+        out = {k: v.requires_grad_() for k, v in out.items()}
+    out["heatmap"] = torch.sigmoid(out["heatmap_logits"])
+    return out
+
+
+def _slow_masked_l1(pred, target, mask) -> float:
+    total, count = 0.0, 0
+    for b in range(pred.shape[0]):
+        for i in range(pred.shape[2]):
+            for j in range(pred.shape[3]):
+                if mask[b, i, j]:
+                    for c in range(pred.shape[1]):
+                        total += abs(float(pred[b, c, i, j]) - float(target[b, c, i, j]))
+                        count += 1
+    return total / count if count else 0.0
+
+
+@pytest.fixture
+def gen() -> torch.Generator:
+    return torch.Generator().manual_seed(0)
+
+
+def test_masked_l1_matches_a_slow_loop(gen):
+    batch, out = _batch(gen), _outputs(gen)
+    got = masked_l1(out["embedding"], batch["embedding"], batch["embedding_mask"])
+    assert float(got) == pytest.approx(
+        _slow_masked_l1(out["embedding"], batch["embedding"], batch["embedding_mask"]), rel=1e-5
+    )
+
+
+def test_masked_l1_hand_computed():
+    pred = torch.tensor([[[[1.0, 2.0]], [[3.0, 4.0]]]])  # (1, 2, 1, 2)
+    target = torch.zeros_like(pred)
+    mask = torch.tensor([[[True, False]]])
+    assert float(masked_l1(pred, target, mask)) == pytest.approx((1 + 3) / 2)
+
+
+def test_zero_mask_gives_zero_not_nan_and_no_gradient(gen):
+    pred = torch.randn(B, E, h, w, generator=gen, requires_grad=True)
+    value = masked_l1(pred, torch.zeros_like(pred), torch.zeros(B, h, w, dtype=torch.bool))
+    value.backward()
+    assert float(value.detach()) == 0.0 and torch.equal(pred.grad, torch.zeros_like(pred))
+    depth = torch.rand(B, 1, H, W, requires_grad=True)
+    d = depth_loss(depth, torch.zeros(B, 1, H, W))
+    d.backward()
+    assert float(d) == 0.0 and not torch.isnan(depth.grad).any()
+    logits = torch.randn(B, 7, H, W, requires_grad=True)
+    ce = segmentation_loss(logits, torch.full((B, H, W), -100))
+    ce.backward()
+    assert float(ce) == 0.0 and torch.equal(logits.grad, torch.zeros_like(logits))
+
+
+def test_masks_really_mask_gradients(gen):
+    batch, out = _batch(gen), _outputs(gen, grad=True)
+    out["pose"].retain_grad()
+    result = scene_loss(out, batch)
+    result["loss"].backward()
+    outside_field = ~batch["field_mask"][:, None].expand_as(out["pose"])
+    assert torch.all(out["pose"].grad[outside_field] == 0)
+    assert torch.all(out["pose"].grad[~outside_field] != 0)
+    outside_emb = ~batch["embedding_mask"][:, None].expand_as(out["embedding"])
+    assert torch.all(out["embedding"].grad[outside_emb] == 0)
+    assert torch.all(out["embedding"].grad[~outside_emb] != 0)
+    no_depth = batch["depth_target"] <= 0
+    assert torch.all(out["depth"].grad[no_depth] == 0)
+    assert torch.all(out["depth"].grad[~no_depth] != 0)
+
+
+def test_non_finite_prediction_outside_the_mask_stays_out():
+    pred = torch.tensor([[[[1.0, math.nan]]]])
+    mask = torch.tensor([[[True, False]]])
+    assert float(masked_l1(pred, torch.zeros_like(pred), mask)) == 1.0
+
+
+def test_scene_loss_matches_hand_computation(gen):
+    batch, out = _batch(gen), _outputs(gen)
+    cfg = SceneLossConfig(heatmap_weight=100, embedding_weight=0.1, pose_weight=0.1,
+                          segmentation_weight=1, depth_weight=1)  # fmt: skip
+    result = scene_loss(out, batch, cfg)
+    hm = ((out["heatmap"] - batch["heatmap"]) ** 2).mean()
+    emb = _slow_masked_l1(out["embedding"], batch["embedding"], batch["embedding_mask"])
+    pose = _slow_masked_l1(out["pose"], batch["pose"][:, :13], batch["field_mask"])  # 9d: as is
+    ce = F.cross_entropy(out["segmentation"], batch["segmentation"])
+    valid = batch["depth_target"] > 0
+    diff = (out["depth"] - batch["depth_target"]).abs()[valid]
+    sl1 = torch.where(diff < 1, 0.5 * diff**2, diff - 0.5).mean()
+    expected = {
+        "loss_heatmap": 100 * float(hm),
+        "loss_embedding": 0.1 * emb,
+        "loss_pose": 0.1 * pose,
+        "loss_segmentation": float(ce),
+        "loss_depth": float(sl1),
+    }
+    for key, value in expected.items():
+        assert float(result[key]) == pytest.approx(value, rel=1e-5), key
+    assert set(LOSS_TERMS) <= set(result)
+    assert float(result["loss"]) == pytest.approx(sum(expected.values()), rel=1e-5)
+    assert float(heatmap_loss(out["heatmap"], batch["heatmap"])) == pytest.approx(float(hm))
+
+
+def test_weights_come_from_the_config(gen):
+    batch, out = _batch(gen), _outputs(gen)
+    base = scene_loss(out, batch)
+    doubled = scene_loss(out, batch, SceneLossConfig(heatmap_weight=200.0, depth_weight=0.0))
+    assert float(doubled["loss_heatmap"]) == pytest.approx(2 * float(base["loss_heatmap"]))
+    assert float(doubled["loss_depth"]) == 0.0
+    assert float(doubled["loss_pose"]) == pytest.approx(float(base["loss_pose"]))
+
+
+def test_pose_target_in_6d_representation(gen):
+    batch = _batch(gen)
+    target = encode_pose_target(batch["pose"], "6d")
+    assert target.shape == (B, 10, h, w)
+    b, i, j = 0, 0, 0  # a masked cell
+    matrix = batch["pose"][b, :9, i, j].reshape(3, 3)
+    torch.testing.assert_close(target[b, :6, i, j], rotation_to_output(matrix, "6d"))
+    torch.testing.assert_close(target[b, 6:, i, j], batch["pose"][b, 9:, i, j])
+    out = _outputs(gen, r=6)
+    result = scene_loss(out, batch, representation="6d")
+    expected = _slow_masked_l1(out["pose"], target, batch["field_mask"])
+    assert float(result["loss_pose"]) == pytest.approx(0.1 * expected, rel=1e-5)
+    parts = [float(result[k]) for k in ("pose_rotation", "pose_translation", "pose_scale")]
+    assert sum(p * c for p, c in zip(parts, (6, 3, 1))) / 10 == pytest.approx(expected, rel=1e-5)
+    with pytest.raises(ValueError, match="does not fit"):
+        scene_loss(_outputs(gen, r=9), batch, representation="6d")
+
+
+def test_config_rejects_negative_weights():
+    with pytest.raises(ValueError, match="pose_weight"):
+        SceneLossConfig(pose_weight=-1)

@@ -1,0 +1,172 @@
+"""Stage-2 training end to end on a tiny generated scene root: run folder, loss, resume, init_from.
+
+The scene root is made once per module by the real pipeline (the conftest's object set, then
+``generate scenes`` with ``scenes=tiny`` at 160x128: the network needs H and W divisible by 32,
+the preset's 160x120 is not; ~3 s). ``experiment=stage2_tiny``: a tiny network, batch 2, 4
+training frames: 2 steps per epoch, seconds per run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from scenegrasp import cli
+from scenegrasp.config import ConfigError, compose_config
+from scenegrasp.models.scene_module import load_scene_weights
+from scenegrasp.models.scene_net.network import SceneGraspNet, SceneGraspNetConfig
+from scenegrasp.scenes.generate import run_generate_scenes
+from scenegrasp.training.train_scene import train_scenegrasp
+
+STEPS_PER_EPOCH = 2  # 2 train scenes x 2 frames, batch 2
+
+
+@pytest.fixture(autouse=True)
+def _quiet(monkeypatch, restore_logging):
+    for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
+        monkeypatch.delenv(var, raising=False)
+    yield
+
+
+@pytest.fixture(scope="module")
+def scene_root(tmp_path_factory, tiny_object_set) -> Path:
+    tmp = tmp_path_factory.mktemp("scenes")
+    cfg = compose_config(
+        "generate_scenes",
+        ["scenes=tiny", f"objects_root={tiny_object_set}", f"out_dir={tmp / 'scenes'}",
+         "workers=0", "contact_sheet.enabled=false", "scenes.config.intrinsics.height=128",
+         "scenes.config.intrinsics.cy=63.5"],
+        output_dir=tmp / "run",
+    )  # fmt: skip
+    return run_generate_scenes(cfg)
+
+
+def _cfg(run_dir: Path, root: Path, *overrides: str):
+    return compose_config(
+        "train_scenegrasp",
+        ["experiment=stage2_tiny", "trainer=cpu", f"data.root={root}", *overrides],
+        output_dir=run_dir,
+    )  # fmt: skip
+
+
+def _rows(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "csv" / "metrics.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _train_losses(run_dir: Path) -> list[tuple[int, float]]:
+    return [(int(r["step"]), float(r["train/loss"])) for r in _rows(run_dir) if r["train/loss"]]
+
+
+@pytest.fixture(scope="module")
+def trained(scene_root, tmp_path_factory) -> dict:
+    run_dir = tmp_path_factory.mktemp("run_full")
+    return {"run_dir": run_dir, "summary": train_scenegrasp(_cfg(run_dir, scene_root))}
+
+
+def test_command_is_registered():
+    rows = [c for c in cli.COMMANDS if c.words == "train scenegrasp"]
+    assert rows and rows[0].task == "scenegrasp.training.train_scene:train_scenegrasp"
+
+
+def test_run_writes_checkpoints_metrics_and_logs(trained):
+    run_dir, summary = trained["run_dir"], trained["summary"]
+    assert summary["global_step"] == 2 * STEPS_PER_EPOCH and summary["epochs"] == 2
+    assert (run_dir / "checkpoints" / "last.ckpt").is_file()
+    best = run_dir / summary["best_checkpoint"]
+    assert best.is_file() and best.name != "last.ckpt"
+    assert summary["monitor"] == "val/loss" and summary["best_score"] > 0
+    assert json.loads((run_dir / "metrics.json").read_text()) == json.loads(json.dumps(summary))
+    for key in ("test/loss", "test/loss_heatmap", "test/loss_pose", "test/loss_segmentation",
+                "test/loss_depth", "test/loss_embedding"):  # fmt: skip
+        assert key in summary["test"], key
+    rows = _rows(run_dir)
+    assert [s for s, _ in _train_losses(run_dir)] == list(range(2 * STEPS_PER_EPOCH))
+    assert {"train/loss_heatmap", "train/pose_rotation", "train/lr", "val/loss",
+            "val/loss_depth"} <= set(rows[0])  # fmt: skip
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)  # no pickles
+    assert ckpt["hyper_parameters"]["net_config"]["embedding_dim"] == 16
+    assert ckpt["hyper_parameters"]["scheduler"]["power"] == 0.9
+    assert ckpt["scenegrasp"]["run_config"]["task_name"] == "train_scenegrasp"
+
+
+def test_loss_falls_when_overfitting_one_batch(scene_root, tmp_path):
+    run_dir = tmp_path / "overfit"
+    train_scenegrasp(_cfg(run_dir, scene_root, "+trainer.overfit_batches=1",
+                          "trainer.max_epochs=20", "test=false"))  # fmt: skip
+    losses = [v for _, v in _train_losses(run_dir)]
+    assert len(losses) == 20
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_resume_continues_the_step_count(trained, scene_root, tmp_path):
+    run_dir = tmp_path / "resumed"
+    shutil.copytree(trained["run_dir"], run_dir)
+    summary = train_scenegrasp(_cfg(run_dir, scene_root, "trainer.max_epochs=3", "test=false"))
+    assert summary["resumed_from"] == "checkpoints/last.ckpt"
+    assert summary["global_step"] == 3 * STEPS_PER_EPOCH and summary["epochs"] == 3
+    steps = [s for s, _ in _train_losses(run_dir)]
+    assert steps == list(range(3 * STEPS_PER_EPOCH))  # no gap, no duplicate
+
+
+def test_resume_refuses_another_network(trained, scene_root, tmp_path):
+    run_dir = tmp_path / "other"
+    shutil.copytree(trained["run_dir"], run_dir)
+    cfg = _cfg(run_dir, scene_root, "scene_net.config.fpn_channels=16")
+    with pytest.raises(ConfigError, match=r"fpn_channels: checkpoint 8, expected 16"):
+        train_scenegrasp(cfg)
+
+
+def _net_config(trained) -> SceneGraspNetConfig:
+    ckpt = torch.load(trained["run_dir"] / "checkpoints" / "last.ckpt", weights_only=True)
+    return SceneGraspNetConfig(**ckpt["hyper_parameters"]["net_config"])
+
+
+def test_init_from_loads_weights_only(trained):
+    best = trained["run_dir"] / trained["summary"]["best_checkpoint"]
+    net = load_scene_weights(SceneGraspNet(_net_config(trained)), best)
+    saved = torch.load(best, weights_only=True)["state_dict"]
+    for name, value in net.state_dict().items():
+        assert torch.equal(value, saved[f"net.{name}"]), name
+
+
+def test_init_from_starts_a_new_run(trained, scene_root, tmp_path):
+    best = trained["run_dir"] / trained["summary"]["best_checkpoint"]
+    summary = train_scenegrasp(
+        _cfg(tmp_path / "ft", scene_root, f"init_from={best}", "trainer.max_epochs=1", "test=false")
+    )
+    assert summary["init_from"] == str(best) and summary["resumed_from"] is None
+    assert summary["global_step"] == STEPS_PER_EPOCH  # the step count starts afresh
+
+
+def test_init_from_refuses_another_network_naming_tensors(trained, scene_root, tmp_path):
+    best = trained["run_dir"] / trained["summary"]["best_checkpoint"]
+    other = SceneGraspNetConfig(
+        **{**_net_config(trained).__dict__, "stage_widths": (8, 16, 16, 32)}
+    )
+    with pytest.raises(ValueError, match=r"stage_widths: checkpoint \(8, 16, 16, 16\)") as err:
+        load_scene_weights(SceneGraspNet(other), best)
+    assert "trunk." in str(err.value) and "checkpoint (16," in str(err.value)
+    cfg = _cfg(tmp_path / "bad", scene_root, f"init_from={best}",
+               "scene_net.config.stage_widths=[8,16,16,32]")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"init_from=.*stage_widths"):
+        train_scenegrasp(cfg)
+
+
+def test_warmup_polynomial_schedule():
+    from scenegrasp.models.scene_module import WarmupPolynomialLR
+
+    opt = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=1.0)
+    sched = WarmupPolynomialLR(opt, total_steps=10, warmup_steps=2, warmup_start_factor=0.0)
+    lrs = []
+    for _ in range(10):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert lrs[:3] == pytest.approx([0.0, 0.5, 1.0])
+    assert lrs[3] == pytest.approx((1 - 1 / 8) ** 0.9) and lrs[-1] == pytest.approx((1 / 8) ** 0.9)
