@@ -1,0 +1,36 @@
+# scenegrasp predict: the trained two-stage model on one RGB-D image; writes predictions.json
+# (readable), predictions.npz (the evaluation's format, one frame), overlay.png and scene.glb
+# into the run folder (or out_dir). See scenegrasp/inference/predict_task.py.
+#
+#   scenegrasp predict scene_checkpoint=<stage-2 ckpt> shape_checkpoint=<stage-1 ckpt> \
+#       frame=data/generated/scenes/default/test/00000/0000          # a NOCS-layout prefix
+#   scenegrasp predict scene_checkpoint=<ckpt> rgb=img.png depth=depth.png \
+#       intrinsics=[591.0125,590.16775,322.525,244.11084]             # fx, fy, cx, cy
+defaults:
+  - paths: default
+  - hydra: default
+  - _self_
+
+task_name: predict
+
+scene_checkpoint: null     # the stage-2 checkpoint (required)
+shape_checkpoint: null     # the stage-1 checkpoint; null: the one the stage-2 run names
+# input: a NOCS-layout frame prefix (<prefix>_color.png, _depth.png, K from _label.json or
+# intrinsics) ...
+frame: null
+# ... or an image pair: rgb png, depth png (uint16 mm) / npy (uint16 mm or float m)
+rgb: null
+depth: null
+intrinsics: null           # [fx, fy, cx, cy] or a 3x3 K; needed with rgb/depth
+frame_id: null             # the id in predictions.npz; null: from the frame path / file name
+
+device: cpu
+resample: true             # resample into the training camera when the checkpoint's is known
+heatmap_threshold: null    # null: the stage-2 run's decode threshold (default 0.5)
+min_distance: null         # null: the stage-2 run's (default 10 px)
+max_peaks: 50
+gs_threshold: 0.5          # grasps kept with success above this
+top_grasps: 5              # per object, in overlay.png, scene.glb and predictions.json
+glb: true                  # write scene.glb
+glb_max_points: 20000      # observed points in scene.glb (subsampled)
+out_dir: null              # null: the run folder

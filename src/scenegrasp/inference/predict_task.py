@@ -1,0 +1,177 @@
+"""The ``scenegrasp predict`` command: one image through :class:`~scenegrasp.inference.
+predictor.Predictor`, its results as files (``conf/predict.yaml``).
+
+Input: ``frame=<prefix>`` (a NOCS-layout frame: ``<prefix>_color.png``, ``<prefix>_depth.png``,
+K from ``<prefix>_label.json`` or ``intrinsics``), or ``rgb=<png>`` + ``depth=<png|npy>`` +
+``intrinsics=[fx, fy, cx, cy]`` (or a 3x3 K). A depth PNG is millimetres (uint16 or NOCS bgr8,
+:func:`~scenegrasp.nocs.io.read_depth`); a ``.npy`` follows the predictor's unit rule (uint16
+mm, float m).
+
+Output, in ``out_dir`` (default the run folder): ``predictions.json`` (readable: per object
+class, score, R, t, scale, size, points, top grasps), ``predictions.npz`` (one-frame
+:class:`~scenegrasp.evaluation.predictions.PredictionSet`, for ``scenegrasp eval``),
+``overlay.png`` and ``scene.glb`` (:mod:`scenegrasp.inference.overlay`).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from scenegrasp.evaluation.predictions import PredictionSet
+from scenegrasp.inference.overlay import build_scene, draw_overlay, write_glb, write_png
+from scenegrasp.inference.predictor import (
+    InferenceObject,
+    InputError,
+    Predictor,
+    check_intrinsics,
+    prepare_depth,
+    to_frame_prediction,
+)
+from scenegrasp.nocs.io import read_depth, read_frame
+from scenegrasp.utils.io import write_json_atomic
+
+__all__ = ["intrinsics_matrix", "load_inputs", "object_summary", "run_predict"]
+
+log = logging.getLogger("scenegrasp")
+
+
+def intrinsics_matrix(value: Any) -> np.ndarray:
+    """``[fx, fy, cx, cy]`` or a 3x3 nested list -> (3, 3) K (checked)."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape == (4,):
+        fx, fy, cx, cy = arr
+        arr = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    elif arr.shape != (3, 3):
+        raise InputError(f"intrinsics must be [fx, fy, cx, cy] or a 3x3 K, got shape {arr.shape}")
+    return check_intrinsics(arr)
+
+
+def _need_file(path: Any, what: str) -> Path:
+    p = Path(str(path))
+    if not p.is_file():
+        raise InputError(f"{what} not found: {p}")
+    return p
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(f"rgb {path} is not a readable image")
+    return np.ascontiguousarray(img[..., ::-1])
+
+
+def _read_depth_file(path: Path) -> np.ndarray:
+    if path.suffix.lower() == ".npy":
+        try:
+            return prepare_depth(np.load(path, allow_pickle=False))
+        except InputError as exc:
+            raise InputError(f"depth {path}: {exc}") from exc
+    return read_depth(path)
+
+
+def load_inputs(cfg: DictConfig) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """(frame_id, (H, W, 3) uint8 RGB, (H, W) float32 depth m, (3, 3) K) from the config."""
+    K_cfg = cfg.get("intrinsics")
+    K_given = None if K_cfg is None else intrinsics_matrix(OmegaConf.to_object(K_cfg))
+    if cfg.get("frame"):
+        prefix = Path(str(cfg.frame))
+        for suffix in ("color.png", "depth.png"):
+            _need_file(f"{prefix}_{suffix}", f"frame file {suffix}")
+        frame = read_frame(prefix, intrinsics=K_given, allow_empty=True)
+        frame_id = str(cfg.get("frame_id") or frame.frame_id)
+        K = K_given if K_given is not None else frame.intrinsics
+        return frame_id, frame.color, frame.depth, check_intrinsics(K)
+    if not cfg.get("rgb") or not cfg.get("depth"):
+        raise InputError("give frame=<NOCS frame prefix>, or rgb=<png> and depth=<png|npy>")
+    rgb_path = _need_file(cfg.rgb, "rgb image")
+    depth_path = _need_file(cfg.depth, "depth image")
+    if K_given is None:
+        raise InputError("intrinsics=[fx, fy, cx, cy] is needed with rgb= and depth=")
+    return str(cfg.get("frame_id") or rgb_path.stem), _read_rgb(rgb_path), \
+        _read_depth_file(depth_path), K_given  # fmt: skip
+
+
+def _floats(x: np.ndarray) -> list[Any]:
+    return np.round(np.asarray(x, dtype=np.float64), 6).tolist()
+
+
+def object_summary(obj: InferenceObject, top_grasps: int) -> dict[str, Any]:
+    """A JSON-ready description of one object."""
+    g = min(int(top_grasps), len(obj.grasp_poses))
+    return {
+        "class_id": obj.class_id,
+        "category": obj.category,
+        "score": round(obj.score, 6),
+        "rotation": _floats(obj.rotation),
+        "translation": _floats(obj.translation),
+        "scale": round(obj.scale, 6),
+        "size": _floats(obj.size),
+        "size_m": _floats(obj.metric_size),
+        "peak_uv": _floats(obj.peak_uv),
+        "n_points": len(obj.points),
+        "n_grasps": len(obj.grasp_poses),
+        "top_grasps": [
+            {
+                "pose": _floats(obj.grasp_poses[k]),
+                "width": round(float(obj.grasp_widths[k]), 6),
+                "score": round(float(obj.grasp_scores[k]), 6),
+            }
+            for k in range(g)
+        ],
+    }
+
+
+def _predictor(cfg: DictConfig) -> Predictor:
+    if not cfg.get("scene_checkpoint"):
+        raise InputError("scene_checkpoint=<stage-2 .ckpt> is required")
+    scene = _need_file(cfg.scene_checkpoint, "scene_checkpoint")
+    shape = cfg.get("shape_checkpoint")
+    if shape:
+        _need_file(shape, "shape_checkpoint")
+    overrides = {k: cfg[k] for k in ("heatmap_threshold", "min_distance") if cfg.get(k) is not None}
+    return Predictor.from_checkpoint(
+        scene, shape or None, str(cfg.get("device") or "cpu"),
+        resample=bool(cfg.get("resample", True)), max_peaks=int(cfg.get("max_peaks", 50)),
+        gs_threshold=float(cfg.get("gs_threshold", 0.5)), **overrides,
+    )  # fmt: skip
+
+
+def run_predict(cfg: DictConfig) -> dict[str, Any]:
+    """The ``predict`` task (module docstring); returns the summary written to the JSON."""
+    frame_id, rgb, depth, K = load_inputs(cfg)
+    predictor = _predictor(cfg)
+    objects = predictor.predict(rgb, depth, K)
+    out_dir = Path(str(cfg.get("out_dir") or cfg.paths.output_dir))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    top = int(cfg.get("top_grasps", 5))
+    frame = to_frame_prediction(frame_id, objects)
+    PredictionSet.from_frames(
+        [frame], method="scenegrasp", scene_checkpoint=str(cfg.scene_checkpoint)
+    ).save(out_dir / "predictions.npz")
+    write_png(out_dir / "overlay.png", draw_overlay(rgb, K, objects, top_grasps=top))
+    files = ["predictions.json", "predictions.npz", "overlay.png"]
+    if cfg.get("glb", True):
+        scene = build_scene(rgb, depth, K, objects, top_grasps=top,
+                            gs_threshold=predictor.gs_threshold,
+                            max_points=int(cfg.get("glb_max_points", 20000)))  # fmt: skip
+        write_glb(out_dir / "scene.glb", scene)
+        files.append("scene.glb")
+    summary = {
+        "frame_id": frame_id,
+        "image_size": [int(rgb.shape[0]), int(rgb.shape[1])],
+        "intrinsics": _floats(K),
+        "resampled_to_training_camera": predictor.train_camera is not None and predictor.resample,
+        "scene_checkpoint": str(cfg.scene_checkpoint),
+        "num_objects": len(objects),
+        "objects": [object_summary(o, top) for o in objects],
+        "files": files,
+    }
+    write_json_atomic(out_dir / "predictions.json", summary)
+    log.info("%d objects in %s; files in %s", len(objects), frame_id, out_dir)
+    return summary

@@ -1,0 +1,514 @@
+"""The two-stage model on one RGB-D image: objects with pose, shape and grasps (REFERENCE 1, 5).
+
+::
+
+    predictor = Predictor.from_checkpoint("stage2.ckpt", "stage1.ckpt")   # shape ckpt optional
+    objects = predictor.predict(rgb, depth, K)       # list[InferenceObject], best score first
+    frame = to_frame_prediction("scene_1/0042", objects)   # for ``scenegrasp eval``
+
+One network pass, then ONE batched stage-1 decoder pass for all detected objects
+(:func:`~scenegrasp.models.scene_net.decode.decode_scene`).
+
+**Inputs** (checked, :class:`InputError` naming the rule): ``rgb`` (H, W, 3) uint8 (or float in
+[0, 1]); ``depth`` (H, W): ``uint16`` is millimetres, a float array is metres, 0 = no reading;
+a float depth whose valid (> 0) median exceeds :data:`FLOAT_DEPTH_MM_SUSPECT` (20) looks like
+millimetres and is refused; NaN / inf / negative depth is refused (write 0 for no reading).
+``K`` (3, 3) finite with positive focal lengths.
+
+**Camera handling.** The network was trained at one intrinsics ``K_train`` and image size
+(:class:`TrainingCamera`; :meth:`Predictor.from_checkpoint` reads it from the training scene
+root's ``manifest.json`` when the checkpoint names it, or takes it as an argument):
+
+* *known training camera* (``resample=True``, the default): the image is resampled into a
+  *virtual camera* with ``K_train`` and the training size: virtual pixel ``(u', v')`` takes the
+  original pixel ``u = cx + (u' - cx_t) fx / fx_t``, ``v = cy + (v' - cy_t) fy / fy_t`` (bilinear
+  for RGB, nearest for depth, 0 outside: a scale by ``f / f_train`` and a crop / pad). Both
+  cameras share the optical centre and axes, so a virtual pixel sees the same ray and the same
+  z-depth: the predicted translations, points and grasp poses are exact in the ORIGINAL camera
+  frame; only pixel quantities (the peaks) are mapped back by the inverse 2D map. A training
+  size not divisible by 32 is zero-padded (bottom / right) for the network and cropped back.
+* *unknown training camera* (or ``resample=False``): the image is zero-padded at the bottom and
+  right to the next multiple of 32 and the output maps are cropped back, so every pixel keeps
+  its coordinates. When the training camera is known but not used, a focal length more than
+  :data:`FOCAL_TOLERANCE` (5 %) away from the training one logs a warning (the network's
+  translation and scale estimates assume the training focal length).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from scenegrasp.config import ScenegraspError
+from scenegrasp.evaluation.predictions import (
+    FramePrediction,
+    Grasps,
+    PredictedObject,
+    validate_objects,
+)
+from scenegrasp.models.scene_module import _checkpoint_net_config, _net_config, load_scene_weights
+from scenegrasp.models.scene_net.decode import ObjectPrediction, decode_scene
+from scenegrasp.models.scene_net.network import CELL_STRIDE, SIZE_DIVISOR, SceneGraspNet
+from scenegrasp.models.shape_grasp_ae import ShapeGraspAE
+from scenegrasp.models.shape_grasp_module import (
+    CHECKPOINT_KEY,
+    load_shapegrasp_checkpoint,
+    read_checkpoint,
+)
+from scenegrasp.objects.categories import ID_TO_CATEGORY
+
+__all__ = [
+    "FLOAT_DEPTH_MM_SUSPECT",
+    "FOCAL_TOLERANCE",
+    "InferenceObject",
+    "InputError",
+    "Predictor",
+    "PreparedInput",
+    "TrainingCamera",
+    "check_intrinsics",
+    "prepare_depth",
+    "prepare_rgb",
+    "to_frame_prediction",
+]
+
+log = logging.getLogger(__name__)
+
+#: A float depth whose valid median is above this (m) is taken for millimetres and refused.
+FLOAT_DEPTH_MM_SUSPECT = 20.0
+#: Relative focal-length difference to the training camera above which a warning is logged.
+FOCAL_TOLERANCE = 0.05
+#: Smallest canonical box extent given to the evaluation format (it needs sizes > 0).
+MIN_SIZE = 1e-6
+
+
+class InputError(ScenegraspError, ValueError):
+    """An image, depth map, intrinsics or checkpoint the predictor cannot use."""
+
+
+# --------------------------------------------------------------------------------------------
+# Inputs
+# --------------------------------------------------------------------------------------------
+
+
+def prepare_rgb(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8, or float in [0, 1] -> (H, W, 3) float32 in [0, 1]."""
+    arr = np.asarray(rgb)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise InputError(f"rgb must have shape (H, W, 3), got {arr.shape}")
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / 255.0
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise InputError(f"rgb must be uint8 or float in [0, 1], got dtype {arr.dtype}")
+    if not np.isfinite(arr).all():
+        raise InputError("rgb has NaN or inf values")
+    if arr.min(initial=0.0) < 0.0 or arr.max(initial=0.0) > 1.0:
+        raise InputError("a float rgb must lie in [0, 1] (pass uint8 for 0-255 values)")
+    return arr.astype(np.float32)
+
+
+def prepare_depth(depth: np.ndarray) -> np.ndarray:
+    """(H, W) depth -> float32 metres, 0 = no reading.
+
+    ``uint16`` is read as millimetres; a float array as metres (a valid median above
+    :data:`FLOAT_DEPTH_MM_SUSPECT` is refused as millimetres). NaN, inf and negative values are
+    refused (write 0 where there is no reading). A trailing singleton channel is dropped.
+    """
+    arr = np.asarray(depth)
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+    if arr.ndim != 2:
+        raise InputError(f"depth must have shape (H, W), got {arr.shape}")
+    if arr.dtype == np.uint16:
+        return arr.astype(np.float32) / 1000.0
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise InputError(
+            f"depth must be uint16 (millimetres) or float (metres), got dtype {arr.dtype}"
+        )
+    if not np.isfinite(arr).all():
+        raise InputError("depth has NaN or inf values (use 0 for pixels without a reading)")
+    if (arr < 0).any():
+        raise InputError("depth has negative values (use 0 for pixels without a reading)")
+    valid = arr[arr > 0]
+    if valid.size and float(np.median(valid)) > FLOAT_DEPTH_MM_SUSPECT:
+        raise InputError(
+            f"float depth is read as metres, but its median is {float(np.median(valid)):g}: "
+            "this looks like millimetres (divide by 1000, or pass a uint16 array)"
+        )
+    return arr.astype(np.float32)
+
+
+def check_intrinsics(K: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
+    """(3, 3) pinhole K, finite, ``fx, fy > 0`` -> float64 copy."""
+    arr = np.asarray(K, dtype=np.float64)
+    if arr.shape != (3, 3):
+        raise InputError(f"K must have shape (3, 3), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InputError("K has NaN or inf values")
+    if not (arr[0, 0] > 0 and arr[1, 1] > 0):
+        raise InputError(f"K must have positive focal lengths, got fx={arr[0, 0]}, fy={arr[1, 1]}")
+    return arr.copy()
+
+
+# --------------------------------------------------------------------------------------------
+# Cameras
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrainingCamera:
+    """The camera the network was trained with: (3, 3) ``K`` and the image ``height, width``."""
+
+    K: np.ndarray
+    height: int
+    width: int
+
+    @classmethod
+    def from_mapping(cls, value: Mapping[str, Any]) -> TrainingCamera:
+        """From ``{fx, fy, cx, cy, width, height}`` (the scene generator's ``intrinsics``)."""
+        fx, fy, cx, cy = (float(value[k]) for k in ("fx", "fy", "cx", "cy"))
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        return cls(check_intrinsics(K), int(value["height"]), int(value["width"]))
+
+
+def _find_intrinsics(value: Any) -> Mapping[str, Any] | None:
+    """The first ``intrinsics`` mapping with fx, fy, cx, cy, width, height in a nested config."""
+    keys = {"fx", "fy", "cx", "cy", "width", "height"}
+    if isinstance(value, Mapping):
+        found = value.get("intrinsics")
+        if isinstance(found, Mapping) and keys <= set(found):
+            return found
+        for child in value.values():
+            hit = _find_intrinsics(child)
+            if hit is not None:
+                return hit
+    return None
+
+
+def training_camera_from_checkpoint(ckpt: Mapping[str, Any]) -> TrainingCamera | None:
+    """The training camera from the scene root's ``manifest.json`` named by the checkpoint's
+    run config (``data.root``), or ``None`` when either is not there."""
+    entry = ckpt.get(CHECKPOINT_KEY)
+    run = entry.get("run_config") if isinstance(entry, Mapping) else None
+    data = run.get("data") if isinstance(run, Mapping) else None
+    root = data.get("root") if isinstance(data, Mapping) else None
+    if not root:
+        return None
+    manifest = Path(str(root)) / "manifest.json"
+    try:
+        found = _find_intrinsics(json.loads(manifest.read_text()).get("config"))
+        return None if found is None else TrainingCamera.from_mapping(found)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+@dataclass
+class PreparedInput:
+    """An image made ready for the network.
+
+    Attributes:
+        rgb: (h, w, 3) float32 [0, 1] and ``depth`` (h, w) float32 m, in the network's camera
+            (the virtual camera, or the original one).
+        to_original: (2, 3) affine map of network pixels (u', v', 1) to original pixels (u, v).
+        original_shape: (H, W) of the input image.
+        resampled: whether the virtual-camera resampling was applied.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    to_original: np.ndarray
+    original_shape: tuple[int, int]
+    resampled: bool
+
+
+def _virtual_map(K: np.ndarray, train: TrainingCamera) -> np.ndarray:
+    """(2, 3) affine: virtual pixel (u', v', 1) -> original pixel (u, v)."""
+    Kt = train.K
+    sx, sy = K[0, 0] / Kt[0, 0], K[1, 1] / Kt[1, 1]
+    return np.array(
+        [[sx, 0.0, K[0, 2] - sx * Kt[0, 2]], [0.0, sy, K[1, 2] - sy * Kt[1, 2]]], dtype=np.float64
+    )
+
+
+def _pad_to(x: Tensor, divisor: int) -> Tensor:
+    """(B, C, h, w) -> zero-padded at the bottom / right to multiples of ``divisor``."""
+    h, w = x.shape[-2:]
+    ph, pw = (-h) % divisor, (-w) % divisor
+    return F.pad(x, (0, pw, 0, ph)) if ph or pw else x
+
+
+def _crop_outputs(outputs: Mapping[str, Tensor], h: int, w: int) -> dict[str, Tensor]:
+    """Crop the padded maps back to an (h, w) image (cell maps to ceil(h / 8) x ceil(w / 8))."""
+    ch, cw = math.ceil(h / CELL_STRIDE), math.ceil(w / CELL_STRIDE)
+    cells = {"embedding", "pose"}
+    return {k: (v[..., :ch, :cw] if k in cells else v[..., :h, :w]) for k, v in outputs.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class InferenceObject:
+    """One predicted object in the ORIGINAL camera frame (numpy, metres).
+
+    Attributes:
+        class_id: NOCS id 1..6; ``score``: heatmap peak value in [0, 1].
+        rotation: (3, 3) canonical -> camera, det +1; ``translation`` (3,);
+            ``p_cam = t + R (scale p_canonical)``; ``scale``: bbox diagonal (m).
+        size: (3,) canonical box extents of the decoded shape (unit-diagonal units; the metric
+            box is ``scale * size``), as :class:`~scenegrasp.evaluation.predictions.
+            PredictedObject`.
+        points: (N, 3) float32 decoded surface points, camera frame; ``points_canonical`` the
+            same in the canonical frame; ``point_grasp_success`` (N,) their grasp success.
+        grasp_poses: (G, 4, 4) float32 grasp poses (camera frame) with success above the
+            threshold, sorted by ``grasp_scores`` (G,) descending; ``grasp_widths`` (G,) m.
+        peak_uv: (2,) the heatmap peak (u, v) in original-image pixels.
+    """
+
+    class_id: int
+    score: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    scale: float
+    size: np.ndarray
+    points: np.ndarray
+    points_canonical: np.ndarray
+    point_grasp_success: np.ndarray
+    grasp_poses: np.ndarray
+    grasp_widths: np.ndarray
+    grasp_scores: np.ndarray
+    peak_uv: np.ndarray
+
+    @property
+    def category(self) -> str:
+        cat = ID_TO_CATEGORY.get(self.class_id)
+        return cat.name if cat is not None else f"class_{self.class_id}"
+
+    @property
+    def metric_size(self) -> np.ndarray:
+        """(3,) the 3D box's extents in metres."""
+        return self.scale * self.size
+
+
+def _to_numpy(obj: ObjectPrediction, to_original: np.ndarray) -> InferenceObject:
+    canonical = obj.points_canonical.detach().float().cpu().numpy()
+    size = (
+        np.maximum(canonical.max(axis=0) - canonical.min(axis=0), MIN_SIZE)
+        if len(canonical)
+        else np.full(3, 1.0 / math.sqrt(3.0))
+    )
+    v, u = (float(x) for x in obj.peak.cpu())
+    peak = to_original @ np.array([u, v, 1.0])
+    return InferenceObject(
+        class_id=int(obj.class_id),
+        score=float(obj.score),
+        rotation=obj.rotation.detach().double().cpu().numpy(),
+        translation=obj.translation.detach().double().cpu().numpy(),
+        scale=float(obj.scale),
+        size=size.astype(np.float64),
+        points=obj.points.detach().float().cpu().numpy(),
+        points_canonical=canonical,
+        point_grasp_success=obj.point_grasp_success.detach().float().cpu().numpy(),
+        grasp_poses=obj.grasp_poses.detach().float().cpu().numpy(),
+        grasp_widths=obj.grasp_width.detach().float().cpu().numpy(),
+        grasp_scores=obj.grasp_success.detach().float().cpu().numpy(),
+        peak_uv=peak,
+    )
+
+
+def to_frame_prediction(frame_id: str, objects: Sequence[InferenceObject]) -> FramePrediction:
+    """The objects as one :class:`FramePrediction` (``scenegrasp eval``'s format), validated."""
+    converted = [
+        PredictedObject(
+            class_id=o.class_id,
+            score=float(np.clip(o.score, 0.0, 1.0)),
+            rotation=o.rotation,
+            translation=o.translation,
+            scale=o.scale,
+            size=np.maximum(o.size, MIN_SIZE),
+            points=o.points,
+            points_canonical=o.points_canonical,
+            grasps=Grasps(
+                o.grasp_poses, np.maximum(o.grasp_widths, 0.0), np.clip(o.grasp_scores, 0.0, 1.0)
+            ),
+        )
+        for o in objects
+    ]
+    validate_objects(frame_id, converted, source="predictor")
+    return FramePrediction(str(frame_id), converted)
+
+
+# --------------------------------------------------------------------------------------------
+# The predictor
+# --------------------------------------------------------------------------------------------
+
+
+class Predictor:
+    """Stage-2 network + stage-1 decoder; see the module docstring for the camera rule.
+
+    Args:
+        net: the scene network (put in eval mode); ``autoencoder``: the stage-1 AE (its
+            ``decode``); their embedding sizes must agree.
+        train_camera: the training camera, or ``None`` (padding only).
+        resample: resample into the training camera when it is known.
+        heatmap_threshold, min_distance, max_peaks, class_window: peak finding
+            (:func:`~scenegrasp.models.scene_net.decode.find_peaks`, ``window_class``).
+        gs_threshold: keep grasps with success above this.
+        device: where the networks run.
+    """
+
+    def __init__(
+        self,
+        net: SceneGraspNet,
+        autoencoder: ShapeGraspAE,
+        *,
+        train_camera: TrainingCamera | None = None,
+        resample: bool = True,
+        heatmap_threshold: float = 0.5,
+        min_distance: int = 10,
+        max_peaks: int = 50,
+        class_window: int = 2,
+        gs_threshold: float = 0.5,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        e_net, e_ae = int(net.config.embedding_dim), int(autoencoder.config.embedding_dim)
+        if e_net != e_ae:
+            raise InputError(
+                f"the scene network predicts {e_net}-d embeddings but the shape decoder takes "
+                f"{e_ae}-d ones: use the stage-1 checkpoint the stage-2 targets were made with"
+            )
+        self.device = torch.device(device)
+        self.net = net.to(self.device).eval()
+        self.autoencoder = autoencoder.to(self.device).eval()
+        self.train_camera = train_camera
+        self.resample = bool(resample)
+        self.heatmap_threshold = float(heatmap_threshold)
+        self.min_distance = int(min_distance)
+        self.max_peaks = int(max_peaks)
+        self.class_window = int(class_window)
+        self.gs_threshold = float(gs_threshold)
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        scene_ckpt: str | os.PathLike[str],
+        shape_ckpt: str | os.PathLike[str] | None = None,
+        device: str | torch.device = "cpu",
+        *,
+        train_camera: TrainingCamera | None = None,
+        **kwargs: Any,
+    ) -> Predictor:
+        """Load the stage-2 network and the stage-1 AE (``shape_ckpt``, else the stage-2
+        hyper-parameter ``shape_checkpoint``). Peak-finding defaults come from the stage-2
+        hyper-parameter ``decode``; ``kwargs`` (``heatmap_threshold``, ...) override them.
+        ``train_camera`` defaults to the one in the training scene root's manifest."""
+        source = str(scene_ckpt)
+        ckpt = read_checkpoint(scene_ckpt)
+        net = SceneGraspNet(_net_config(_checkpoint_net_config(ckpt, source)))
+        load_scene_weights(net, scene_ckpt)
+        hparams = ckpt.get("hyper_parameters") or {}
+        shape = shape_ckpt if shape_ckpt is not None else hparams.get("shape_checkpoint")
+        if shape is None:
+            raise InputError(
+                f"no stage-1 checkpoint: {source} names none (hyper-parameter "
+                "shape_checkpoint); pass shape_checkpoint=<stage-1 .ckpt>"
+            )
+        if not Path(str(shape)).is_file():
+            raise InputError(f"stage-1 checkpoint not found: {shape}")
+        autoencoder = load_shapegrasp_checkpoint(shape).model
+        decode = dict(hparams.get("decode") or {})
+        defaults: dict[str, Any] = {}
+        if "threshold" in decode:
+            defaults["heatmap_threshold"] = decode["threshold"]
+        for key in ("min_distance", "max_peaks", "class_window"):
+            if key in decode:
+                defaults[key] = decode[key]
+        camera = train_camera if train_camera is not None else training_camera_from_checkpoint(ckpt)
+        return cls(net, autoencoder, train_camera=camera, device=device, **{**defaults, **kwargs})
+
+    # ---------------------------------------------------------------------------------------
+    def prepare(
+        self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray | Sequence[Sequence[float]]
+    ) -> PreparedInput:
+        """Check the inputs and bring them into the network's camera (module docstring)."""
+        image = prepare_rgb(rgb)
+        metres = prepare_depth(depth)
+        Kc = check_intrinsics(K)
+        if image.shape[:2] != metres.shape:
+            raise InputError(f"rgb is {image.shape[:2]} but depth is {metres.shape} (H, W)")
+        shape = (int(metres.shape[0]), int(metres.shape[1]))
+        train = self.train_camera
+        if train is None or not self.resample:
+            if train is not None:
+                self._warn_focal(Kc, train)
+            identity = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+            return PreparedInput(image, metres, identity, shape, False)
+        to_original = _virtual_map(Kc, train)
+        same = shape == (train.height, train.width) and np.allclose(to_original, np.eye(2, 3))
+        if same:
+            return PreparedInput(image, metres, np.eye(2, 3), shape, False)
+        size = (train.width, train.height)
+        flags = cv2.WARP_INVERSE_MAP
+        warped_rgb = cv2.warpAffine(image, to_original, size, flags=cv2.INTER_LINEAR | flags,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+        warped_depth = cv2.warpAffine(metres, to_original, size, flags=cv2.INTER_NEAREST | flags,
+                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+        return PreparedInput(np.clip(warped_rgb, 0.0, 1.0), warped_depth, to_original, shape, True)
+
+    @staticmethod
+    def _warn_focal(K: np.ndarray, train: TrainingCamera) -> None:
+        ratios = (K[0, 0] / train.K[0, 0], K[1, 1] / train.K[1, 1])
+        if max(abs(r - 1.0) for r in ratios) > FOCAL_TOLERANCE:
+            log.warning(
+                "focal lengths (%.1f, %.1f) differ by more than %d%% from the training camera's "
+                "(%.1f, %.1f) and resampling is off: translations and scales may be biased",
+                K[0, 0], K[1, 1], round(100 * FOCAL_TOLERANCE), train.K[0, 0], train.K[1, 1],
+            )  # fmt: skip
+
+    def network_outputs(self, prepared: PreparedInput) -> dict[str, Tensor]:
+        """The network's maps for a prepared image (padded to 32, cropped back), batch 1."""
+        rgb = torch.from_numpy(np.ascontiguousarray(prepared.rgb)).permute(2, 0, 1)[None]
+        depth = torch.from_numpy(np.ascontiguousarray(prepared.depth))[None, None]
+        h, w = prepared.depth.shape
+        with torch.inference_mode():
+            outputs = self.net(
+                _pad_to(rgb.to(self.device), SIZE_DIVISOR),
+                _pad_to(depth.to(self.device), SIZE_DIVISOR),
+            )
+        return _crop_outputs(outputs, h, w)
+
+    def predict(
+        self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray | Sequence[Sequence[float]]
+    ) -> list[InferenceObject]:
+        """(H, W, 3) RGB, (H, W) depth, (3, 3) K -> the objects, best score first.
+
+        One network pass and one batched decoder pass; see the module docstring.
+        """
+        prepared = self.prepare(rgb, depth, K)
+        outputs = self.network_outputs(prepared)
+        with torch.inference_mode():
+            decoded = decode_scene(
+                outputs,
+                self.autoencoder,
+                representation=self.net.config.rotation,
+                threshold=self.heatmap_threshold,
+                min_distance=self.min_distance,
+                max_peaks=self.max_peaks,
+                gs_threshold=self.gs_threshold,
+                class_window=self.class_window,
+            )[0]
+        objects = [_to_numpy(o, prepared.to_original) for o in decoded]
+        return sorted(objects, key=lambda o: -o.score)
