@@ -64,10 +64,10 @@ import lightning.pytorch as pl
 import numpy as np
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
 from scenegrasp.data.scene_targets import SceneTargetConfig, SceneTargets, make_scene_targets
-from scenegrasp.data.shape_grasp import EpochSampler
+from scenegrasp.data.shape_grasp import SplitLoaders
 from scenegrasp.nocs.frame import NocsFrame
 from scenegrasp.utils.io import atomic_path
 
@@ -484,7 +484,7 @@ def _depth_noise_model(value: Any) -> DepthNoise | None:
     return functools.partial(apply_depth_noise, config=config)
 
 
-class SceneDataModule(pl.LightningDataModule):
+class SceneDataModule(SplitLoaders, pl.LightningDataModule):
     """Train / val / test :class:`SceneTargetDataset` s over a NOCS-layout root.
 
     Args:
@@ -618,26 +618,3 @@ class SceneDataModule(pl.LightningDataModule):
         }.get(stage or "", ("train", "val", "test"))
         for role in roles:
             self._dataset(role)
-
-    def _loader(self, role: str, shuffle: bool) -> DataLoader:
-        dataset = self._dataset(role)
-        if dataset is None:
-            raise ValueError(f"no {role} split configured (data.{role}_split is null)")
-        return DataLoader(
-            dataset,
-            batch_size=self.batch_size,
-            sampler=EpochSampler(len(dataset), self.seed, shuffle=True) if shuffle else None,
-            num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
-            persistent_workers=self.num_workers > 0,
-            drop_last=self.drop_last and shuffle,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
-
-    def val_dataloader(self) -> DataLoader | list:
-        return self._loader("val", shuffle=False) if self.splits["val"] is not None else []
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)

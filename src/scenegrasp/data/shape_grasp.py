@@ -288,7 +288,46 @@ def assert_disjoint_instances(train: Any, val: Any = None, test: Any = None) -> 
                 )
 
 
-class ShapeGraspDataModule(pl.LightningDataModule):
+class SplitLoaders:
+    """The three dataloaders of a datamodule with ``splits`` {role: split or None}, a ``_dataset(
+    role)`` method and ``batch_size``, ``seed``, ``num_workers``, ``pin_memory``, ``drop_last``:
+    the training loader draws with an :class:`EpochSampler`, the others in order."""
+
+    splits: dict[str, str | None]
+    batch_size: int
+    seed: int
+    num_workers: int
+    pin_memory: bool
+    drop_last: bool
+
+    def _dataset(self, role: str) -> Any:
+        raise NotImplementedError
+
+    def _loader(self, role: str, shuffle: bool) -> DataLoader:
+        dataset = self._dataset(role)
+        if dataset is None:
+            raise ValueError(f"no {role} split configured (data.{role}_split is null)")
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            sampler=EpochSampler(len(dataset), self.seed, shuffle=True) if shuffle else None,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.num_workers > 0,
+            drop_last=self.drop_last and shuffle,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader | list:
+        return self._loader("val", shuffle=False) if self.splits["val"] is not None else []
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+
+class ShapeGraspDataModule(SplitLoaders, pl.LightningDataModule):
     """Train / val / test :class:`ShapeGraspDataset` s of one object set.
 
     Args:
@@ -380,26 +419,3 @@ class ShapeGraspDataModule(pl.LightningDataModule):
         if split not in objects.splits():
             return None
         return [it.instance_id for it in objects.items(split) if it.label_paths]
-
-    def _loader(self, role: str, shuffle: bool) -> DataLoader:
-        dataset = self._dataset(role)
-        if dataset is None:
-            raise ValueError(f"no {role} split configured ({role}_split=None)")
-        return DataLoader(
-            dataset,
-            batch_size=self.batch_size,
-            sampler=EpochSampler(len(dataset), self.seed, shuffle=True) if shuffle else None,
-            num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
-            persistent_workers=self.num_workers > 0,
-            drop_last=self.drop_last and shuffle,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
-
-    def val_dataloader(self) -> DataLoader | list:
-        return self._loader("val", shuffle=False) if self.splits["val"] is not None else []
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)

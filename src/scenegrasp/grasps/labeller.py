@@ -219,16 +219,7 @@ class DenseGraspLabeller:
             contact = np.repeat(prepared.points[idx] * scale, k, axis=0)
             w = np.repeat(width[idx], k)
             poses = grasp_pose(contact, approach, np.repeat(baseline[idx], k, axis=0), w)
-            boxes = grip.collision_boxes(
-                np.minimum(w + cfg.open_margin, grip.max_width), backoff=cfg.approach_backoff
-            )
-            hit = boxes_collide(
-                world,
-                poses,
-                boxes,
-                margin=cfg.clearance + world.error_bound,
-                min_radius=cfg.collision_tolerance,
-            )
+            hit = open_hand_collides(world, poses, w, cfg, grip)
             free[idx] = ~hit.reshape(len(idx), k)
 
         success = np.asarray(free.any(axis=1))
@@ -294,6 +285,27 @@ class DenseGraspLabeller:
             raise ValueError(f"scales must be positive numbers of metres, got {bad}")
         prepared = self.prepare(mesh, seed)
         return [self.label_scale(prepared, s, obstacles, meta) for s in scales]
+
+
+def open_hand_collides(
+    world: CollisionWorld,
+    poses: np.ndarray,
+    widths: np.ndarray,
+    config: LabellerConfig,
+    gripper: PandaGripper,
+) -> np.ndarray:
+    """(G,) whether the hand, opened to ``widths + open_margin`` at (G, 4, 4) ``poses``, or its
+    straight approach path, comes within the labeller's clearance of ``world``."""
+    boxes = gripper.collision_boxes(
+        np.minimum(widths + config.open_margin, gripper.max_width), backoff=config.approach_backoff
+    )
+    return boxes_collide(
+        world,
+        poses,
+        boxes,
+        margin=config.clearance + world.error_bound,
+        min_radius=config.collision_tolerance,
+    )
 
 
 def _check_mesh(mesh: trimesh.Trimesh) -> None:

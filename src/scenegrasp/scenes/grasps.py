@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 
 from scenegrasp.geometry.sdf import SDFGrid
-from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
-from scenegrasp.grasps.labeller import LabellerConfig
+from scenegrasp.grasps.collision import CollisionWorld
+from scenegrasp.grasps.labeller import LabellerConfig, open_hand_collides
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.scenes.layout import ObjectPool, PlacedObject, SceneLayout
@@ -214,16 +214,7 @@ class SceneGraspLabeller:
         width = labels.width[idx].astype(np.float64)
         poses = grasp_pose(contact, approach, baseline, width)
         world = self._world(layout, index)
-        boxes = grip.collision_boxes(
-            np.minimum(width + cfg.open_margin, grip.max_width), backoff=cfg.approach_backoff
-        )
-        hit = boxes_collide(
-            world,
-            poses,
-            boxes,
-            margin=cfg.clearance + world.error_bound,
-            min_radius=cfg.collision_tolerance,
-        )
+        hit = open_hand_collides(world, poses, width, cfg, grip)
         keep = ~hit
         return {"poses": poses[keep], "widths": width[keep], "contacts": contact[keep],
                 "point_index": idx[keep], "positives": np.array(len(idx))}  # fmt: skip

@@ -280,34 +280,10 @@ def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
     callbacks = build_callbacks(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     try:
-        for logger in trainer.loggers:
-            logger.log_hyperparams(run_config)
-        with warnings.catch_warnings():
-            if ckpt_path is not None:  # resuming into its own run folder: expected
-                warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
-            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
-
-        ckpt_cb = trainer.checkpoint_callback
-        fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
-        best = fit["best"]
-        test: dict[str, Any] = {}
-        if cfg.get("test", True):
-            if not best:
-                log.warning("no best checkpoint (checkpointing off?): testing the final weights")
-            results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
-            test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
-        summary = {
-            "format_version": METRICS_FORMAT_VERSION,
-            "run_dir": str(run_dir),
-            "test": test,
-            "best_checkpoint": _relative(best, run_dir),
-            "last_checkpoint": _relative(fit["last"], run_dir),
-            "monitor": getattr(ckpt_cb, "monitor", None),
-            "best_score": _json_value(fit["best_score"]),
-            "global_step": fit["global_step"],
-            "epochs": fit["epochs"],
-            "resumed_from": _relative(ckpt_path, run_dir),
-        }
+        summary = fit_and_test(cfg, trainer, module, datamodule, run_config, run_dir, ckpt_path,
+                               bool(cfg.get("test", True)))  # fmt: skip
+        test = summary["test"]
+        best = summary["best_checkpoint"] and str(run_dir / summary["best_checkpoint"])
         if trainer.is_global_zero:
             write_json_atomic(run_dir / "metrics.json", summary)
             fig_cfg = cfg.get("scale_figure") or {}
@@ -321,6 +297,44 @@ def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
         _finish_wandb(loggers)
     log.info("test metrics: %s", {k: v for k, v in test.items() if "/" not in k[5:]})
     return summary
+
+
+def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
+                 run_config: Mapping[str, Any], run_dir: Path, ckpt_path: Path | None,
+                 test_enabled: bool) -> dict[str, Any]:  # fmt: skip
+    """Fit (resuming from ``ckpt_path``), test the best checkpoint, and the run summary.
+
+    The summary (``metrics.json``'s content, written by the caller) holds the test metrics, the
+    best and last checkpoints relative to ``run_dir``, the monitored key and best score, the
+    global step, the epochs done and what the run resumed from.
+    """
+    for logger in trainer.loggers:
+        logger.log_hyperparams(run_config)
+    with warnings.catch_warnings():
+        if ckpt_path is not None:  # resuming into its own run folder: expected
+            warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+
+    fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
+    best = fit["best"]
+    test: dict[str, Any] = {}
+    if test_enabled:
+        if not best:
+            log.warning("no best checkpoint (checkpointing off?): testing the final weights")
+        results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
+        test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
+    return {
+        "format_version": METRICS_FORMAT_VERSION,
+        "run_dir": str(run_dir),
+        "test": test,
+        "best_checkpoint": _relative(best, run_dir),
+        "last_checkpoint": _relative(fit["last"], run_dir),
+        "monitor": getattr(trainer.checkpoint_callback, "monitor", None),
+        "best_score": _json_value(fit["best_score"]),
+        "global_step": fit["global_step"],
+        "epochs": fit["epochs"],
+        "resumed_from": _relative(ckpt_path, run_dir),
+    }
 
 
 def _fit_state(trainer: Any, last_ckpt: Path) -> dict[str, Any]:

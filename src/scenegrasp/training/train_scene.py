@@ -25,7 +25,6 @@ its own ``last.ckpt`` ignores it (the checkpoint holds the fine-tuned weights al
 from __future__ import annotations
 
 import logging
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -33,15 +32,12 @@ from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import ConfigError
 from scenegrasp.training.train import (
-    METRICS_FORMAT_VERSION,
     _checkpoint_dir,
     _finish_wandb,
-    _fit_state,
-    _json_value,
-    _relative,
     build_callbacks,
     build_loggers,
     check_resume,
+    fit_and_test,
     resolve_ckpt_path,
 )
 from scenegrasp.utils.io import resolved_container, write_json_atomic, write_resolved_config
@@ -118,35 +114,12 @@ def train_scenegrasp(cfg: DictConfig) -> dict[str, Any]:
     loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
     callbacks = build_callbacks(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-    test: dict[str, Any] = {}
     try:
-        for logger in trainer.loggers:
-            logger.log_hyperparams(run_config)
-        with warnings.catch_warnings():
-            if ckpt_path is not None:
-                warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
-            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
-
-        fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
-        best = fit["best"]
-        if cfg.get("test", True) and cfg.data.get("test_split"):
-            if not best:
-                log.warning("no best checkpoint (checkpointing off?): testing the final weights")
-            results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
-            test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
-        summary = {
-            "format_version": METRICS_FORMAT_VERSION,
-            "run_dir": str(run_dir),
-            "test": test,
-            "best_checkpoint": _relative(best, run_dir),
-            "last_checkpoint": _relative(fit["last"], run_dir),
-            "monitor": getattr(trainer.checkpoint_callback, "monitor", None),
-            "best_score": _json_value(fit["best_score"]),
-            "global_step": fit["global_step"],
-            "epochs": fit["epochs"],
-            "resumed_from": _relative(ckpt_path, run_dir),
-            "init_from": None if not init_from or ckpt_path else str(init_from),
-        }
+        test_enabled = bool(cfg.get("test", True) and cfg.data.get("test_split"))
+        summary = fit_and_test(cfg, trainer, module, datamodule, run_config, run_dir, ckpt_path,
+                               test_enabled)  # fmt: skip
+        summary["init_from"] = None if not init_from or ckpt_path else str(init_from)
+        test = summary["test"]
         if trainer.is_global_zero:
             write_json_atomic(run_dir / "metrics.json", summary)
     finally:
