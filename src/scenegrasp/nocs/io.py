@@ -114,8 +114,14 @@ def frame_files(prefix: str | os.PathLike[str]) -> dict[str, Path]:
 # --------------------------------------------------------------------------------------------
 
 
+# zlib level 1 with the SUB row filter: a little faster than OpenCV's default and ~6% smaller
+# files on rendered frames (measured against the default, the RLE/Huffman/fixed strategies,
+# levels 0-3 and the other filters). The pixels are the same whatever the settings.
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+
+
 def _encode_png(path: Path, image: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", image)
+    ok, buf = cv2.imencode(".png", image, _PNG_PARAMS)
     if not ok:
         raise NocsFormatError(f"{path}: could not encode a {image.shape} {image.dtype} PNG")
     return buf.tobytes()
@@ -126,9 +132,11 @@ def _depth_to_mm(depth: np.ndarray, path: Path) -> np.ndarray:
     depth = np.asarray(depth)
     if not np.all(np.isfinite(depth)):
         raise NocsFormatError(f"{path}: depth has NaN/inf values (use 0 for no reading)")
-    if np.any(depth < 0):
+    if depth.min(initial=0.0) < 0:
         raise NocsFormatError(f"{path}: depth has negative values (min {depth.min():g} m)")
-    mm = np.rint(depth.astype(np.float64) * 1000.0)
+    mm = depth.astype(np.float64)
+    mm *= 1000.0
+    np.rint(mm, out=mm)
     if mm.max(initial=0) > 65535:
         raise NocsFormatError(
             f"{path}: depth {depth.max():g} m does not fit a uint16 millimetre PNG (max 65.535 m)"
@@ -146,13 +154,28 @@ def _encode_depth(mm: np.ndarray, encoding: str) -> np.ndarray:
 
 
 def _coord_to_bgr(coord: np.ndarray, background: np.ndarray) -> np.ndarray:
-    """(H, W, 3) canonical coords (NaN off instances) -> (H, W, 3) uint8 BGR NOCS image."""
-    rgb = coord.astype(np.float64) + 0.5
-    rgb[..., 2] = 1.0 - rgb[..., 2]
-    off = background | ~np.all(np.isfinite(rgb), axis=2)
-    rgb = np.clip(np.rint(np.nan_to_num(rgb) * 255.0), 0, 255).astype(np.uint8)
-    rgb[off] = 0
-    return np.ascontiguousarray(rgb[..., ::-1])
+    """(H, W, 3) canonical coords (NaN off instances) -> (H, W, 3) uint8 BGR NOCS image.
+
+    Only the pixels off ``background`` (H, W) bool with finite coordinates are converted (the
+    others are 0), one channel at a time: 1-D float64 arithmetic, the reader's exact inverse,
+    ~10x faster than on the whole (H, W, 3) image.
+    """
+    background = np.asarray(background)
+    h, w = background.shape
+    out = np.zeros((h * w, 3), dtype=np.uint8)
+    flat = np.asarray(coord).reshape(-1, 3)
+    idx = np.flatnonzero(~background.reshape(-1))
+    idx = idx[np.isfinite(flat.take(idx, axis=0)).all(axis=1)]
+    for channel in range(3):
+        x = flat[:, channel].take(idx).astype(np.float64)
+        x += 0.5
+        if channel == 2:  # the NOCS z axis is stored flipped
+            np.subtract(1.0, x, out=x)
+        x *= 255.0
+        np.rint(x, out=x)
+        np.clip(x, 0.0, 255.0, out=x)
+        out[idx, 2 - channel] = x.astype(np.uint8)  # RGB -> BGR
+    return out.reshape(h, w, 3)
 
 
 def _check_token(value: str | None, what: str, path: Path) -> str:
@@ -215,7 +238,10 @@ def _label_dict(frame: NocsFrame) -> dict[str, Any]:
 def _check_mask_ids(
     mask: np.ndarray, instances: Sequence[NocsInstance], mask_path: Path, meta_path: Path
 ) -> None:
-    pixel_ids = {int(i) for i in np.unique(mask)} - {BACKGROUND_ID}
+    mask = np.asarray(mask)
+    # bincount is ~10x faster than unique on a uint8 mask
+    present = np.flatnonzero(np.bincount(mask.reshape(-1))) if mask.dtype == np.uint8 else mask
+    pixel_ids = {int(i) for i in np.unique(present)} - {BACKGROUND_ID}
     unknown = sorted(pixel_ids - {inst.inst_id for inst in instances})
     if unknown:
         raise NocsFormatError(
@@ -262,7 +288,7 @@ def write_frame(
     if not allow_empty and not frame.instances:
         raise NocsFormatError(f"{files['meta']}: empty scene (no instances), not written")
     payload: list[tuple[Path, bytes]] = [
-        (files["color"], _encode_png(files["color"], frame.color[..., ::-1])),
+        (files["color"], _encode_png(files["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))),
         (
             files["depth"],
             _encode_png(

@@ -126,13 +126,23 @@ def _check_inputs(
 
 @functools.lru_cache(maxsize=4)
 def _unit_rays(intrinsics: Intrinsics) -> np.ndarray:
-    """(H*W, 3) float32 unit viewing rays of the pixel centres, row-major (read-only, cached)."""
+    """(3, H*W) float32 unit viewing rays of the pixel centres (x, y, z rows; pixels row-major;
+    read-only, cached)."""
     k = intrinsics
     v, u = np.mgrid[0 : k.height, 0 : k.width].astype(np.float64)
     rays = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1)
     rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
-    out = np.ascontiguousarray(rays.reshape(-1, 3), dtype=np.float32)
+    out = np.ascontiguousarray(rays.reshape(-1, 3).T, dtype=np.float32)
     out.flags.writeable = False
+    return out
+
+
+def _dot(a: list[np.ndarray], b: list[np.ndarray] | np.ndarray) -> np.ndarray:
+    """Row-wise dot product of 3 columns each, summed in the order of ``einsum("ij,ij->i")``
+    (without its per-row overhead)."""
+    out = a[0] * b[0]
+    out += a[1] * b[1]
+    out += a[2] * b[2]
     return out
 
 
@@ -144,12 +154,13 @@ def _grazing(
     Without intrinsics every view ray is taken as the optical axis. Zero normals never count.
     """
     shape = normals.shape[:2]
-    n = np.ascontiguousarray(normals, dtype=np.float32).reshape(-1, 3)
+    n = np.asarray(normals, dtype=np.float32).reshape(-1, 3)
+    columns = [n[:, c] for c in range(3)]
     if intrinsics is None:
-        cos = -n[:, 2]
+        cos = -columns[2]
     else:
-        cos = -np.einsum("ij,ij->i", n, _unit_rays(intrinsics))
-    has_normal = np.einsum("ij,ij->i", n, n) > 0.25  # unit normals, or 0 for "none"
+        cos = -_dot(columns, _unit_rays(intrinsics))
+    has_normal = _dot(columns, columns) > 0.25  # unit normals, or 0 for "none"
     limit = np.float32(np.cos(np.radians(max_angle_deg)))
     return (has_normal & (cos < limit)).reshape(shape)
 
@@ -226,7 +237,8 @@ def apply_depth_noise(
         return d  # already a copy
     config.validate()
     unread = d <= 0
-    d[(d < config.min_range) | (d > config.max_range)] = 0.0
+    # np.copyto(where=) is ~5x faster than boolean-mask assignment
+    np.copyto(d, 0.0, where=(d < config.min_range) | (d > config.max_range))
 
     drop = np.zeros(d.shape, dtype=bool)
     if normals is not None and config.grazing_dropout_deg < 90.0:
@@ -237,7 +249,7 @@ def apply_depth_noise(
         drop.reshape(-1)[hit] = True
     if config.random_dropout > 0:
         drop |= rng.random(d.shape, dtype=np.float32) < config.random_dropout
-    d[drop] = 0.0
+    np.copyto(d, 0.0, where=drop)
 
     if config.lateral_px > 0:
         d = _lateral_resample(d, rng, config.lateral_px)
@@ -245,5 +257,5 @@ def apply_depth_noise(
     sigma = config.axial_sigma(d).astype(np.float32)
     noisy = d + sigma * rng.standard_normal(d.shape, dtype=np.float32)
     out_of_range = (noisy < config.min_range) | (noisy > config.max_range)
-    noisy[~read | unread | out_of_range | (noisy <= 0)] = 0.0
+    np.copyto(noisy, 0.0, where=~read | unread | out_of_range | (noisy <= 0))
     return noisy

@@ -1,11 +1,13 @@
 """CPU ray-cast renderer of a posed multi-object scene: colour, depth, mask, classes, NOCS map.
 
-One frame is rendered by casting one primary ray per pixel into a single embree BVH built over
-every mesh of the frame (instances and background surfaces concatenated, in the camera frame),
-then shading the hits with ambient + Lambert (+ optional Blinn-Phong) light from directional
-lights, with one batched shadow query per light. Shadow rays that provably escape (outside every
-object's bounding-sphere cylinder and above a supporting plane of every background surface) are
-culled first, which leaves roughly a quarter of a table-top frame's rays to embree.
+One frame is rendered by casting one primary ray per pixel into two embree scenes built in the
+camera frame, one over the instances and one over the background surfaces (a ray meets the
+nearer of the two hits), then shading the hits with ambient + Lambert (+ optional Blinn-Phong)
+light from directional lights, with batched shadow queries per light. Only the pixels inside an
+instance's image footprint cast into the instance scene. Shadow rays that provably escape
+(outside every object's bounding-sphere cylinder and above a supporting plane of every
+background surface) are culled first, which leaves roughly a quarter of a table-top frame's rays
+to embree; the rest only test the scene(s) they may meet.
 
 embree is driven through ``embreex`` directly (the package trimesh's ray module wraps): one call
 returns the hit face, the ray parameter and the geometric normal of every pixel, and occlusion
@@ -33,8 +35,10 @@ stick to the object when it moves) and on the camera-frame hit point of backgrou
 
 from __future__ import annotations
 
+import collections
 import functools
-from collections.abc import Sequence
+import hashlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -318,30 +322,74 @@ def _pixel_rays(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     return o, d
 
 
-class _SceneBVH:
-    """One embree scene over a triangle soup: first hits and occlusion queries (float32)."""
+# embreex copies a mesh into embree element by element through Python indexing: a row of a
+# 2-D face array costs a view and three numpy scalars, while a tuple in a 1-D object array costs
+# about a fifth of that. The tuples of each (canonical, unchanging) object mesh are made once.
+_FACE_ROWS_CACHE: collections.OrderedDict[bytes, np.ndarray] = collections.OrderedDict()
+_FACE_ROWS_CACHE_SIZE = 64  # meshes (~0.7 MB per 10k faces)
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+
+def _face_rows(faces: np.ndarray) -> np.ndarray:
+    """(F, 3) int vertex indices -> (F,) object array of ``(v0, v1, v2)`` int tuples (cached by
+    content; read-only)."""
+    faces = np.ascontiguousarray(faces)
+    key = hashlib.blake2b(faces.tobytes(), digest_size=16, person=faces.dtype.str.encode())
+    key.update(np.asarray(faces.shape, dtype=np.int64).tobytes())
+    digest = key.digest()
+    rows = _FACE_ROWS_CACHE.get(digest)
+    if rows is not None:
+        _FACE_ROWS_CACHE.move_to_end(digest)
+        return rows
+    ints = list(range(int(faces.max(initial=0)) + 1))  # one int object per index value
+    columns = [map(ints.__getitem__, column) for column in faces.T.tolist()]
+    rows = np.fromiter(zip(*columns), dtype=object, count=len(faces))
+    rows.flags.writeable = False
+    _FACE_ROWS_CACHE[digest] = rows
+    if len(_FACE_ROWS_CACHE) > _FACE_ROWS_CACHE_SIZE:
+        _FACE_ROWS_CACHE.popitem(last=False)
+    return rows
+
+
+class _SceneBVH:
+    """One embree scene over triangle meshes: first hits and occlusion queries (float32).
+
+    Mesh ``k`` of the list is embree geometry ``k`` (``geomID``); ``primID`` is a face index
+    within it.
+    """
+
+    def __init__(self, meshes: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
         from embreex.mesh_construction import TriangleMesh
         from embreex.rtcore_scene import EmbreeScene
 
         # Robust (watertight) traversal: no rays slip through the edges shared by two triangles.
         self._scene = EmbreeScene(robust=True)
-        TriangleMesh(
-            self._scene,
-            np.ascontiguousarray(vertices, dtype=np.float32),
-            np.ascontiguousarray(faces, dtype=np.int32),
-        )
+        for vertices, faces in meshes:
+            vertices = np.ascontiguousarray(vertices, dtype=np.float32)
+            try:
+                TriangleMesh(self._scene, vertices, _face_rows(faces))
+            except (TypeError, ValueError):  # an embreex that types its index buffer
+                TriangleMesh(self._scene, vertices, np.ascontiguousarray(faces, dtype=np.int32))
 
-    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> dict[str, np.ndarray]:
-        """(N, 3) float32 rays -> dict of (N,) ``primID`` int32 (-1 = miss), ``tfar`` float32 (ray
-        parameter of the hit), ``u, v`` float32 barycentrics and (N, 3) ``Ng`` float32 geometric
-        (unnormalised) normals."""
-        return self._scene.run(origins, directions, output=1)
+    def first_hits(
+        self, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """(N, 3) float32 rays -> dict of (N,) ``geomID``, ``primID`` int32 (-1 = miss),
+        ``tfar`` float32 (ray parameter of the hit), ``u, v`` float32 barycentrics and (N, 3)
+        ``Ng`` float32 geometric (unnormalised, 0 at misses) normals.
 
-    def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        """(N, 3) float32 rays -> (N,) bool, something lies along the (infinite) ray."""
-        return self._scene.run(origins, directions, query="OCCLUDED") != -1
+        ``tfar`` (N,) float32, optional: only hits up to it count (a miss keeps it); the returned
+        ``tfar`` is that array, overwritten.
+        """
+        return self._scene.run(origins, directions, dists=tfar, output=1)
+
+    def occluded(self, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """(N, 3) float32 origins, one (3,) direction -> (N,) bool, something lies along the
+        (infinite) ray."""
+        if not len(origins):
+            return np.zeros(0, dtype=bool)
+        # embreex reuses a single-row direction array for every ray (no (N, 3) copy).
+        one = np.asarray(direction, dtype=np.float32).reshape(1, 3)
+        return self._scene.run(origins, one, query="OCCLUDED") != -1
 
 
 def _require_embree() -> None:
@@ -370,30 +418,154 @@ def _put_rows(a: np.ndarray, idx: np.ndarray, values: np.ndarray) -> None:
 # ------------------------------------------------------------------------------ geometry
 @dataclass
 class _Geometry:
-    vertices: np.ndarray  # (V, 3) float64, camera frame
-    faces: np.ndarray  # (F, 3) int64 into vertices
-    face_surface: np.ndarray  # (F + 1,) int64 surface of each face (objects first), then -1
-    vertex_offsets: np.ndarray  # (S + 1,) surface k owns vertices [offsets[k], offsets[k + 1])
-    face_offsets: np.ndarray  # (S + 1,) surface k owns faces [offsets[k], offsets[k + 1])
+    """Every surface's mesh in the camera frame, the objects first (surface ``k < n_objects`` is
+    object ``k``, the others the background surfaces in order)."""
+
+    vertices: list[np.ndarray]  # per surface (V_k, 3) float64
+    faces: list[np.ndarray]  # per surface (F_k, 3) int indices into its vertices
+    n_objects: int
 
 
 def _assemble(
     objects: Sequence[RenderObject], background: Sequence[BackgroundSurface]
 ) -> _Geometry:
-    """Concatenate every surface's camera-frame triangles, remembering each face's surface."""
-    verts = [o.camera_vertices() for o in objects]
-    verts += [np.asarray(b.mesh.vertices, dtype=np.float64) for b in background]
+    vertices = [o.camera_vertices() for o in objects]
+    vertices += [np.asarray(b.mesh.vertices, dtype=np.float64) for b in background]
     faces = [np.asarray(o.mesh.faces) for o in objects]
     faces += [np.asarray(b.mesh.faces) for b in background]
-    vertex_offsets = np.cumsum([0] + [len(v) for v in verts])
-    counts = [len(f) for f in faces]
-    return _Geometry(
-        vertices=np.concatenate(verts),
-        faces=np.concatenate([f + o for f, o in zip(faces, vertex_offsets)]).astype(np.int64),
-        face_surface=np.append(np.repeat(np.arange(len(faces)), counts), -1),
-        vertex_offsets=vertex_offsets,
-        face_offsets=np.cumsum([0, *counts]),
-    )
+    return _Geometry(vertices=vertices, faces=faces, n_objects=len(objects))
+
+
+# Most primary rays of a table-top frame only see the table or the floor (a few big triangles),
+# and most shadow rays left after culling start on the table and can only be blocked by objects.
+# With one scene for the objects and one for the background surfaces each ray tests only what
+# it can hit: every primary ray goes to the small background scene, and only those whose pixel
+# lies in an object's image footprint go to the object scene (with the background hit as their
+# far limit). Each triangle's hit is computed as in one joint scene, so the result is the same.
+# The primary background scene also leaves out the faces of closed convex surfaces (the table
+# slab, the floor) that turn away from the camera: a ray from outside meets a front face first.
+@dataclass
+class _Scenes:
+    """The frame's embree scenes (None where they would be empty).
+
+    ``objects`` has geometry ``k`` = object ``k``; ``background`` the background faces that
+    primary rays may meet first, geometry ``j`` = surface ``background_surfaces[j]``;
+    ``background_all`` every background face, for shadow rays (only built with shadows).
+    """
+
+    objects: _SceneBVH | None
+    background: _SceneBVH | None
+    background_surfaces: np.ndarray
+    background_all: _SceneBVH | None
+
+
+def _build_scenes(geom: _Geometry, shadows: bool) -> _Scenes:
+    """The embree scenes of a frame (``background_all`` only with ``shadows``)."""
+    meshes = list(zip(geom.vertices, geom.faces))
+    objects = _SceneBVH(meshes[: geom.n_objects]) if geom.n_objects else None
+    seen, surfaces = [], []
+    for k, (vertices, faces) in enumerate(meshes[geom.n_objects :], start=geom.n_objects):
+        keep = ~_hidden_back_faces(vertices, faces)
+        if keep.any():
+            seen.append((vertices, faces[keep]))
+            surfaces.append(k)
+    background = _SceneBVH(seen) if seen else None
+    background_all = None
+    if shadows and len(meshes) > geom.n_objects:
+        background_all = _SceneBVH(meshes[geom.n_objects :])
+    return _Scenes(objects, background, np.asarray(surfaces, dtype=np.int64), background_all)
+
+
+def _hidden_back_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) bool: faces (F, 3) that no primary ray meets first, i.e. the faces turned away from
+    the camera (at the origin) of a closed convex surface the camera is outside of; none for
+    any other surface."""
+    tri = vertices[faces]  # (F, 3, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    none = np.zeros(len(faces), dtype=bool)
+    if np.any(length <= 1e-12) or not _is_closed(faces):
+        return none
+    n /= length[:, None]
+    height = vertices @ n.T - np.einsum("ij,ij->i", n, tri[:, 0])  # (V, F) above each face
+    if height.max() > 1e-9 * max(float(np.ptp(vertices, axis=0).max()), 1.0):
+        return none  # not convex, or not oriented outwards
+    away = np.einsum("ij,ij->i", n, tri[:, 0]) > 0  # the camera is behind the face's plane
+    return away if not away.all() else none  # all away: the camera is inside
+
+
+def _is_closed(faces: np.ndarray) -> bool:
+    """Every directed edge of the faces (F, 3) occurs once, and so does its reverse."""
+    e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
+    m = int(e.max()) + 1
+    forward, backward = np.sort(e[:, 0] * m + e[:, 1]), np.sort(e[:, 1] * m + e[:, 0])
+    return bool(np.all(forward[1:] != forward[:-1]) and np.array_equal(forward, backward))
+
+
+def _bounding_spheres(geom: _Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) float64 centres (of the bounding boxes) and (M,) radii of the objects' vertices."""
+    centers, radii = np.zeros((geom.n_objects, 3)), np.zeros(geom.n_objects)
+    for k, v in enumerate(geom.vertices[: geom.n_objects]):
+        centers[k] = (v.min(axis=0) + v.max(axis=0)) / 2.0
+        d = v - centers[k]
+        radii[k] = np.sqrt(np.einsum("ij,ij->i", d, d).max())
+    return centers, radii
+
+
+def _slope_range(a: float, z: float, r: float) -> tuple[float, float] | None:
+    """Slopes ``s`` of the half-lines ``t (s, 1)``, ``t > 0``, that meet the disc of centre
+    ``(a, z)`` and radius ``r``: ``(lo, hi)`` (possibly infinite), or None if there are none.
+
+    A ray ``t (s_x, s_y, 1)`` can only meet a sphere if both of its projections (onto the
+    x-z and the y-z plane) meet the sphere's projection, a disc of the same radius.
+    """
+    rho = float(np.hypot(a, z))
+    if rho <= r:  # the camera is inside: every direction
+        return -np.inf, np.inf
+    phi, alpha = float(np.arctan2(a, z)), float(np.arcsin(r / rho))
+    lo, hi = phi - alpha, phi + alpha  # angles from +z; alpha <= pi/2, so no wrap-around counts
+    half = np.pi / 2
+    if lo >= half or hi <= -half:
+        return None
+    return (np.tan(lo) if lo > -half else -np.inf), (np.tan(hi) if hi < half else np.inf)
+
+
+def _pixel_span(slopes: tuple[float, float], f: float, c: float, size: int) -> slice:
+    """Pixels ``i`` (0..size-1) with ``(i - c) / f`` in ``slopes``, one pixel of margin."""
+    lo = 0 if np.isinf(slopes[0]) else max(int(np.ceil(c + f * slopes[0])) - 1, 0)
+    hi = size if np.isinf(slopes[1]) else min(int(np.floor(c + f * slopes[1])) + 2, size)
+    return slice(lo, max(hi, lo))
+
+
+def _object_footprint(
+    geom: _Geometry, spheres: tuple[np.ndarray, np.ndarray], intrinsics: Intrinsics
+) -> np.ndarray:
+    """(H*W,) bool, row-major: pixels whose primary ray may meet an object.
+
+    Per object, the bounding rectangle of its projected vertices when they all lie in front of
+    the camera (the projection of every triangle is then inside their convex hull), else that
+    of its bounding sphere (``spheres``: (M, 3) centres, (M,) radii).
+    """
+    k = intrinsics
+    image = np.zeros(k.shape, dtype=bool)
+    for v, c, r in zip(geom.vertices[: geom.n_objects], *spheres):
+        sx: tuple[float, float] | None
+        sy: tuple[float, float] | None
+        if v[:, 2].min() > 1e-6:
+            sx, sy = _ratio_range(v[:, 0], v[:, 2]), _ratio_range(v[:, 1], v[:, 2])
+        else:
+            r_safe = r * (1.0 + 1e-6) + 1e-6  # float32 vertices may lie a hair outside
+            sx, sy = _slope_range(c[0], c[2], r_safe), _slope_range(c[1], c[2], r_safe)
+        if sx is not None and sy is not None:
+            rows, cols = _pixel_span(sy, k.fy, k.cy, k.height), _pixel_span(sx, k.fx, k.cx, k.width)
+            image[rows, cols] = True
+    return image.reshape(-1)
+
+
+def _ratio_range(a: np.ndarray, z: np.ndarray) -> tuple[float, float]:
+    """``(min, max)`` of ``a / z`` over (V,) coordinates, ``z > 0``."""
+    ratio = a / z
+    return float(ratio.min()), float(ratio.max())
 
 
 @dataclass
@@ -405,24 +577,61 @@ class _Hits:
     depth: np.ndarray  # (N,) float32 z-depth, 0 = miss
     points: np.ndarray  # (N, 3) float32 camera-frame hit points, 0 at misses
     normals: np.ndarray  # (N, 3) float32 unit face normals facing the camera, 0 at misses
+    _pixels: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def pixels(self, surface: int) -> np.ndarray:
+        """(K,) ascending indices of the pixels of ``surface`` (computed once)."""
+        if surface not in self._pixels:
+            self._pixels[surface] = np.flatnonzero(self.surface == surface)
+        return self._pixels[surface]
 
 
-def _primary_hits(bvh: _SceneBVH, geom: _Geometry, intrinsics: Intrinsics) -> _Hits:
-    origins, directions = _pixel_rays(intrinsics)
-    res = bvh.first_hits(origins, directions)
-    prim = res["primID"]
-    hit = prim >= 0
-    # Directions have z = 1, so the ray parameter is the z-depth.
-    depth = np.where(hit, res["tfar"], np.float32(0.0))
+def _cast_primary(
+    scenes: _Scenes, origins: np.ndarray, directions: np.ndarray, footprint: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first hit of each primary ray (N, 3) over both scenes; object rays only where
+    ``footprint`` (N,) bool.
+
+    Returns:
+        (N,) int64 surface index (-1 = miss), (N,) float32 ray parameter (garbage at misses),
+        (N, 3) float32 geometric normal (0 at misses).
+    """
+    n = len(directions)
+    if scenes.background is not None:
+        res = scenes.background.first_hits(origins, directions)
+        surface = np.append(scenes.background_surfaces, -1)[res["geomID"]]  # geomID -1: miss
+        tfar, ng = res["tfar"], res["Ng"]
+    else:
+        surface = np.full(n, -1, dtype=np.int64)
+        tfar = np.full(n, np.inf, dtype=np.float32)
+        ng = np.zeros((n, 3), dtype=np.float32)
+    idx = np.flatnonzero(footprint)
+    if scenes.objects is not None and len(idx):
+        res = scenes.objects.first_hits(origins[: len(idx)], _take_rows(directions, idx), tfar[idx])
+        found = np.flatnonzero(res["geomID"] >= 0)
+        rays = idx[found]
+        surface[rays] = res["geomID"][found]  # object k is geometry k
+        tfar[rays] = res["tfar"][found]
+        _put_rows(ng, rays, _take_rows(res["Ng"], found))
+    return surface, tfar, ng
+
+
+def _primary_hits(scenes: _Scenes, intrinsics: Intrinsics, footprint: np.ndarray) -> _Hits:
+    """Every pixel's first hit; ``footprint`` (H*W,) bool: the pixels that may see an object."""
+    origins, directions = _pixel_rays(intrinsics)  # origins are all zeros
+    surface, depth, n = _cast_primary(scenes, origins, directions, footprint)
+    hit = surface >= 0
+    depth[~hit] = 0.0  # directions have z = 1, so the ray parameter is the z-depth
     points = directions * depth[:, None]
-    surface = geom.face_surface[prim]  # its last entry is -1: primID -1 (a miss) reads it
-    n = res["Ng"]
     norm2 = np.einsum("ij,ij->i", n, n)
-    # One scale per ray: normalise and turn against the view ray (the camera is the origin).
     facing = np.einsum("ij,ij->i", n, directions)
-    k = np.where(norm2 > 0, 1.0 / np.sqrt(np.maximum(norm2, 1e-30)), 0.0).astype(np.float32)
-    k[facing > 0] *= -1.0
-    return _Hits(hit=hit, surface=surface, depth=depth, points=points, normals=n * k[:, None])
+    # One scale per ray: normalise and turn against the view ray (the camera is the origin).
+    # embree returns n = 0 at misses, so n * k = 0 there whatever k is.
+    np.maximum(norm2, 1e-30, out=norm2)
+    k = np.divide(np.float32(1.0), np.sqrt(norm2, out=norm2), out=norm2)
+    np.negative(k, out=k, where=facing > 0)
+    n *= k[:, None]
+    return _Hits(hit=hit, surface=surface, depth=depth, points=points, normals=n)
 
 
 # ------------------------------------------------------------------------------ textures
@@ -506,32 +715,50 @@ def _albedo(
     for k, app in enumerate(appearances):
         if app.texture == "plain":
             continue
-        idx = np.flatnonzero(hits.surface == k)
+        idx = hits.pixels(k)
         if not len(idx):
             continue
         if k < n_objects:
             tex = _take_rows(coord, idx)
         else:
             tex = background[k - n_objects].texture_coords(_take_rows(hits.points, idx))
-        w = texture_weight(app, tex)[:, None]
-        second = np.asarray(app.texture_color, dtype=np.float32)
-        _put_rows(albedo, idx, base[k] + w * (second - base[k]))
+        w = texture_weight(app, tex)
+        step = np.asarray(app.texture_color, dtype=np.float32) - base[k]
+        if app.texture in ("stripes", "checker"):  # weights 0 (albedo as is) or 1: one colour
+            _put_rows(albedo, idx[w > 0], base[k] + np.float32(1.0) * step)
+        else:
+            _put_rows(albedo, idx, base[k] + w[:, None] * step)
     return albedo
 
 
 # ------------------------------------------------------------------------------ shading
+def _columns(a: np.ndarray, idx: np.ndarray) -> list[np.ndarray]:
+    """Rows ``idx`` (K,) of an (N, 3) array as 3 contiguous (K,) columns (fast elementwise math)."""
+    return [a[:, c].take(idx) for c in range(3)]
+
+
+def _normalize(v: list[np.ndarray], floor: float = 0.0) -> None:
+    """Scale 3 columns (K,) in place to unit length (lengths below ``floor`` count as it)."""
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])  # the order of np.linalg.norm
+    if floor > 0:
+        np.maximum(length, floor, out=length)
+    for c in v:
+        c /= length
+
+
 def _shade(
     hits: _Hits,
     albedo: np.ndarray,
     appearances: Sequence[Appearance],
     lighting: Lighting,
-    bvh: _SceneBVH,
-    occluders: _Occluders | None,
+    shadow: Callable[[np.ndarray, np.ndarray], None] | None,
 ) -> np.ndarray:
     """(N, 3) float32 linear RGB: albedo (ambient + sum_i I_i max(0, n.l_i) V_i) + white specular.
 
-    ``V_i`` is 1 where the shadow ray towards light ``i`` escapes the scene (always 1 without
-    shadows). Highlights are computed only on the pixels of surfaces with ``specular > 0``.
+    ``V_i`` is 1 where the shadow ray towards light ``i`` escapes the scene, and always 1 without
+    ``shadow`` (which zeroes ``n.l_i`` (N,) in place where it does not, given the float32 light
+    direction). Highlights are computed only on the lit pixels of surfaces with
+    ``specular > 0``.
     """
     n, p = hits.normals, hits.points
     diffuse = np.full(len(p), lighting.ambient, dtype=np.float32)
@@ -540,34 +767,57 @@ def _shade(
     shiny = np.flatnonzero(spec_of[hits.surface] > 0)
     specular = np.zeros(len(shiny), dtype=np.float32)
     if len(shiny):
-        eye = -_take_rows(p, shiny)
-        eye /= np.linalg.norm(eye, axis=1, keepdims=True)
-        n_shiny, w_shiny = _take_rows(n, shiny), spec_of[hits.surface[shiny]]
-        e_shiny = shin_of[hits.surface[shiny]]
+        eye = [-c for c in _columns(p, shiny)]  # (K,) each: unit vectors towards the camera
+        _normalize(eye)
+        n_shiny = _columns(n, shiny)
+        w_shiny, e_shiny = spec_of[hits.surface[shiny]], shin_of[hits.surface[shiny]]
     for direction, intensity in lighting.unit_lights():
         if intensity == 0:
             continue
         l32 = direction.astype(np.float32)
         ndl = n @ l32  # (N,), 0 at misses (zero normals)
-        if occluders is not None:
-            _shadow(ndl, p, n, l32, bvh, occluders)
+        if shadow is not None:
+            shadow(ndl, l32)
         diffuse += np.float32(intensity) * np.maximum(ndl, 0.0)
         if len(shiny):
-            half = eye + l32
-            half /= np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-12)
-            ndh = np.clip(np.einsum("ij,ij->i", n_shiny, half), 0.0, None)
-            visible = ndl[shiny] > 0
-            specular += np.float32(intensity) * w_shiny * np.where(visible, ndh**e_shiny, 0.0)
+            weight = np.float32(intensity) * w_shiny
+            specular += _highlight(ndl[shiny], n_shiny, eye, l32, weight, e_shiny)
     rgb = albedo * diffuse[:, None]
     if len(shiny):
         _put_rows(rgb, shiny, _take_rows(rgb, shiny) + specular[:, None])
     return rgb
 
 
+def _highlight(
+    ndl: np.ndarray,
+    normals: list[np.ndarray],
+    eye: list[np.ndarray],
+    light: np.ndarray,
+    weight: np.ndarray,
+    exponent: np.ndarray,
+) -> np.ndarray:
+    """(K,) float32 Blinn-Phong term ``weight * max(0, n.h)^exponent`` of one light (0 where
+    ``ndl`` (K,) <= 0), from 3 columns (K,) of unit normals and unit eye vectors; ``weight``
+    (K,) is the light's intensity times the specular weight."""
+    out = np.zeros(len(ndl), dtype=np.float32)
+    lit = np.flatnonzero(ndl > 0)
+    if not len(lit):
+        return out
+    half = [e.take(lit) + light[c] for c, e in enumerate(eye)]
+    _normalize(half, floor=1e-12)
+    ndh = normals[0].take(lit) * half[0]
+    ndh += normals[1].take(lit) * half[1]
+    ndh += normals[2].take(lit) * half[2]
+    np.maximum(ndh, 0.0, out=ndh)
+    out[lit] = weight[lit] * ndh ** exponent[lit]
+    return out
+
+
 # ------------------------------------------------------------------------------ shadows
 # Most shadow rays of a table-top frame start on the table and escape: casting them all costs as
 # much as the primary rays. Rays that provably cannot be blocked are skipped, conservatively:
-# an object can only block a ray that passes through its bounding sphere, and a background
+# an object can only block a ray that passes through its bounding sphere and, seen along the
+# light, through the bounding rectangle of its vertices, and a background
 # surface cannot block a ray that starts outside one of its supporting planes (a plane with every
 # vertex of the surface on its inner side) and moves away from it; this also rules out a convex
 # or planar surface shadowing itself.
@@ -582,6 +832,7 @@ class _Occluders:
 
     centers: np.ndarray  # (M, 3) bounding-sphere centres of the objects
     radii: np.ndarray  # (M,) bounding-sphere radii
+    vertices: list[np.ndarray]  # per object (V_k, 3)
     planes: list[tuple[np.ndarray, np.ndarray]]  # per background surface: (P, 3) n, (P,) d
 
 
@@ -606,23 +857,13 @@ def _supporting_planes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndar
     return normals, (vertices @ normals.T).max(axis=0)
 
 
-def _occluders(geom: _Geometry, n_objects: int) -> _Occluders:
-    """Bounding spheres of the objects and supporting planes of the background surfaces."""
-    centers, radii, planes = [], [], []
-    for k in range(len(geom.vertex_offsets) - 1):
-        v = geom.vertices[geom.vertex_offsets[k] : geom.vertex_offsets[k + 1]]
-        if k < n_objects:
-            c = (v.min(axis=0) + v.max(axis=0)) / 2.0
-            centers.append(c)
-            radii.append(float(np.sqrt(((v - c) ** 2).sum(axis=1).max())))
-        else:
-            faces = geom.faces[geom.face_offsets[k] : geom.face_offsets[k + 1]]
-            planes.append(_supporting_planes(v, faces - geom.vertex_offsets[k]))
-    return _Occluders(
-        centers=np.asarray(centers, dtype=np.float64).reshape(-1, 3),
-        radii=np.asarray(radii, dtype=np.float64),
-        planes=planes,
-    )
+def _occluders(geom: _Geometry, spheres: tuple[np.ndarray, np.ndarray]) -> _Occluders:
+    """The objects' bounding ``spheres`` (centres, radii) and the background surfaces'
+    supporting planes."""
+    background = zip(geom.vertices[geom.n_objects :], geom.faces[geom.n_objects :])
+    planes = [_supporting_planes(v, f) for v, f in background]
+    vertices = geom.vertices[: geom.n_objects]
+    return _Occluders(centers=spheres[0], radii=spheres[1], vertices=vertices, planes=planes)
 
 
 def _light_basis(light: np.ndarray) -> np.ndarray:
@@ -633,47 +874,60 @@ def _light_basis(light: np.ndarray) -> np.ndarray:
     return np.stack([a, np.cross(light, a)])
 
 
-def _near_spheres(
-    origins: np.ndarray, light: np.ndarray, centers: np.ndarray, radii: np.ndarray
-) -> np.ndarray:
-    """(N,) bool: the line through each origin (N, 3) along ``light`` may cross a sphere.
+def _near_objects(origins: np.ndarray, light: np.ndarray, occ: _Occluders) -> np.ndarray:
+    """(N,) bool: the line through each origin (N, 3) along ``light`` may cross an object.
 
-    Lines and discs are projected onto the plane perpendicular to the light; the discs are
-    rasterised conservatively into a coarse grid that the projected origins look up.
+    Lines and objects are projected onto the plane perpendicular to the light; each object's
+    bounding-sphere disc, cut to the bounding rectangle of its projected vertices, is rasterised
+    conservatively into a coarse grid that the projected origins look up.
     """
-    out = np.zeros(len(origins), dtype=bool)
-    if not len(radii):
-        return out
+    if not len(occ.radii):
+        return np.zeros(len(origins), dtype=bool)
     basis = _light_basis(light)
-    disc = centers @ basis.T  # (M, 2)
-    lo = (disc - radii[:, None]).min(axis=0)
-    hi = (disc + radii[:, None]).max(axis=0)
+    disc = occ.centers @ basis.T  # (M, 2)
+    lo = (disc - occ.radii[:, None]).min(axis=0)
+    hi = (disc + occ.radii[:, None]).max(axis=0)
     cell = max(float((hi - lo).max()) / _CULL_GRID, 1e-6)
     shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
     grid = np.zeros(shape, dtype=bool)
-    for c, r in zip(disc, radii + 0.01 * cell + 1e-5):  # margin: float32 lookups below
-        i0 = np.maximum(np.floor((c - r - lo) / cell).astype(np.int64), 0)
-        i1 = np.minimum(np.floor((c + r - lo) / cell).astype(np.int64) + 1, shape)
+    margin = 0.01 * cell + 1e-5  # float32 vertices and lookups below
+    for c, r, v in zip(disc, occ.radii + margin, occ.vertices):
+        projected = v @ basis.T
+        box_lo = np.maximum(projected.min(axis=0) - margin, c - r)
+        box_hi = np.minimum(projected.max(axis=0) + margin, c + r)
+        i0 = np.maximum(np.floor((box_lo - lo) / cell).astype(np.int64), 0)
+        i1 = np.minimum(np.floor((box_hi - lo) / cell).astype(np.int64) + 1, shape)
         ia, ib = np.arange(i0[0], i1[0]), np.arange(i0[1], i1[1])
         # distance from the disc centre to the nearest point of each cell
         da = np.clip(c[0], lo[0] + ia * cell, lo[0] + (ia + 1) * cell) - c[0]
         db = np.clip(c[1], lo[1] + ib * cell, lo[1] + (ib + 1) * cell) - c[1]
         grid[np.ix_(ia, ib)] |= da[:, None] ** 2 + db[None, :] ** 2 <= r * r
-    ab = basis.astype(np.float32) @ origins.T  # (2, N)
-    ia = np.floor((ab[0] - np.float32(lo[0])) / np.float32(cell))
-    ib = np.floor((ab[1] - np.float32(lo[1])) / np.float32(cell))
-    inside = (ia >= 0) & (ia < shape[0]) & (ib >= 0) & (ib < shape[1])
-    flat = np.clip(ia, 0, shape[0] - 1).astype(np.intp) * shape[1]
-    flat += np.clip(ib, 0, shape[1] - 1).astype(np.intp)
-    return inside & grid.reshape(-1)[flat]
+    # The origins' cells, shifted by one into the grid padded with empty cells, so that clipping
+    # sends the origins outside the grid to an empty cell.
+    padded = np.zeros(shape + 2, dtype=bool)
+    padded[1:-1, 1:-1] = grid
+    flat = np.zeros(len(origins), dtype=np.int32)
+    for axis in (0, 1):  # 1-D columns: ~2x faster than (N, 2) arithmetic
+        x = origins @ (basis[axis] / cell).astype(np.float32)
+        x -= np.float32(lo[axis] / cell - 1.0)
+        np.clip(x, 0.0, shape[axis] + 1, out=x)
+        if axis == 1:
+            flat *= shape[1] + 2
+        flat += x.astype(np.int32)  # x >= 0: truncation is floor
+    return padded.reshape(-1).take(flat)
 
 
-def _may_be_blocked(origins: np.ndarray, light: np.ndarray, occ: _Occluders) -> np.ndarray:
-    """(N,) bool: the shadow ray from each origin (N, 3) towards ``light`` (3,) may be blocked.
+def _may_be_blocked(
+    origins: np.ndarray, light: np.ndarray, occ: _Occluders
+) -> tuple[np.ndarray, np.ndarray]:
+    """Whether the shadow ray from each origin (N, 3) towards ``light`` (3,) may be blocked.
 
-    False only where it provably is not (see the comment above :data:`_CULL_GRID`).
+    Returns:
+        (N,) bool each: by an object, by a background surface; False only where it provably is
+        not (see the comment above :data:`_CULL_GRID`).
     """
-    out = _near_spheres(origins, light, occ.centers, occ.radii)
+    by_objects = _near_objects(origins, light, occ)
+    by_background = np.zeros(len(origins), dtype=bool)
     sample = origins[:: max(1, len(origins) // 4096)]
     for normals, offsets in occ.planes:
         # Only planes facing the light help: a ray that starts above one never comes back down
@@ -686,43 +940,35 @@ def _may_be_blocked(origins: np.ndarray, light: np.ndarray, occ: _Occluders) -> 
         order = np.argsort(-counts)[:_PLANES_PER_SURFACE]
         best = usable[order[counts[order] > 0]]
         if not len(best):
-            out[:] = True
-            return out
-        heights = origins @ normals[best].T.astype(np.float32)  # (N, P)
-        limits = limits[best].astype(np.float32)
-        separated = heights[:, 0] > limits[0]
-        for j in range(1, len(best)):
-            separated |= heights[:, j] > limits[j]
-        out |= ~separated
-    return out
+            by_background[:] = True
+            break
+        separated = np.zeros(len(origins), dtype=bool)
+        for j in best:
+            separated |= origins @ normals[j].astype(np.float32) > np.float32(limits[j])
+        by_background |= ~separated
+    return by_objects, by_background
 
 
 def _shadow(
-    ndl: np.ndarray,
-    points: np.ndarray,
-    normals: np.ndarray,
-    light: np.ndarray,
-    bvh: _SceneBVH,
-    occluders: _Occluders,
+    ndl: np.ndarray, light: np.ndarray, origins: np.ndarray, scenes: _Scenes, occluders: _Occluders
 ) -> None:
     """Zero ``ndl`` (N,) in place where the lit pixel's shadow ray towards ``light`` is blocked.
 
-    Rays start at ``points + SHADOW_OFFSET * normals`` (N, 3); those that cannot be blocked are
-    culled, the rest go to embree in one batched occlusion query.
+    Rays start at ``origins`` (N, 3) (the hit points a hair off the surface, see
+    :data:`SHADOW_OFFSET`); those that cannot be blocked are culled, the rest go to embree in
+    one batched occlusion query per scene: the objects, then the background for the rays that
+    may meet a background surface and are not blocked yet.
     """
     lit = ndl > 0
     if not lit.any():
         return
-    origins = points + np.float32(SHADOW_OFFSET) * normals
-    cast = np.flatnonzero(lit & _may_be_blocked(origins, light.astype(np.float64), occluders))
-    if not len(cast):
-        return
-    if len(cast) > 0.7 * len(ndl):  # cheaper to cast every ray than to gather these
-        blocked = bvh.occluded(origins, np.broadcast_to(light, origins.shape).copy())
-        ndl[lit & blocked] = 0.0
-        return
-    rays = _take_rows(origins, cast)
-    ndl[cast[bvh.occluded(rays, np.broadcast_to(light, rays.shape).copy())]] = 0.0
+    by_objects, by_background = _may_be_blocked(origins, light.astype(np.float64), occluders)
+    blocked = np.zeros(len(ndl), dtype=bool)
+    for scene, may in ((scenes.objects, by_objects), (scenes.background_all, by_background)):
+        cast = np.flatnonzero(lit & may & ~blocked)
+        if scene is not None and len(cast):
+            blocked[cast[scene.occluded(_take_rows(origins, cast), light)]] = True
+    ndl[blocked] = 0.0
 
 
 def _to_uint8(rgb: np.ndarray) -> np.ndarray:
@@ -800,18 +1046,23 @@ def render_scene(
         return _empty_buffers(h, w, lighting.background_color)
 
     geom = _assemble(objects, background)
-    bvh = _SceneBVH(geom.vertices, geom.faces)
-    hits = _primary_hits(bvh, geom, intrinsics)
+    scenes = _build_scenes(geom, lighting.shadows)
+    spheres = _bounding_spheres(geom)
+    hits = _primary_hits(scenes, intrinsics, _object_footprint(geom, spheres, intrinsics))
     miss = np.flatnonzero(~hits.hit)
 
     coord = np.full((h * w, 3), np.nan, dtype=np.float32)
     for k, obj in enumerate(objects):
-        idx = np.flatnonzero(hits.surface == k)
+        idx = hits.pixels(k)
         local = (_take_rows(hits.points, idx) - obj.translation) @ obj.rotation / obj.scale
         _put_rows(coord, idx, local)
     albedo = _albedo(hits, len(objects), appearances, background, coord)
-    occluders = _occluders(geom, len(objects)) if lighting.shadows else None
-    color = _to_uint8(_shade(hits, albedo, appearances, lighting, bvh, occluders))
+    shadow = None
+    if lighting.shadows:
+        origins = hits.points + np.float32(SHADOW_OFFSET) * hits.normals
+        occluders = _occluders(geom, spheres)
+        shadow = functools.partial(_shadow, origins=origins, scenes=scenes, occluders=occluders)
+    color = _to_uint8(_shade(hits, albedo, appearances, lighting, shadow))
     color[miss] = _to_uint8(np.asarray(lighting.background_color))
 
     # Lookup tables over surfaces, the last entry standing for misses (surface -1).

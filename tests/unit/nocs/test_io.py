@@ -105,6 +105,30 @@ def test_coord_file_transform(small_frame: NocsFrame, prefix: Path) -> None:
     assert np.all(bgr[small_frame.mask == BACKGROUND_ID] == 0)
 
 
+def test_coord_image_is_the_whole_image_formula_bit_for_bit() -> None:
+    """The per-channel, instance-pixels-only conversion equals the straightforward one, also on
+    values that round to the 8-bit steps' edges, out of [-0.5, 0.5], NaN and inf."""
+    from scenegrasp.nocs.io import _coord_to_bgr
+
+    rng = np.random.default_rng(0)
+    coord = rng.uniform(-0.7, 0.7, size=(40, 50, 3)).astype(np.float32)
+    steps = rng.random(coord.shape) < 0.3
+    coord[steps] = ((rng.integers(0, 256, coord.shape)[steps] + 0.5) / 255.0 - 0.5).astype(
+        np.float32
+    )
+    for value in (np.nan, np.inf, -np.inf, 0.5, -0.5, 1e-30):
+        coord.reshape(-1)[rng.integers(0, coord.size, 20)] = value
+    background = rng.random((40, 50)) < 0.3
+
+    rgb = coord.astype(np.float64) + 0.5
+    rgb[..., 2] = 1.0 - rgb[..., 2]
+    off = background | ~np.all(np.isfinite(rgb), axis=2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        expected = np.clip(np.rint(np.nan_to_num(rgb) * 255.0), 0, 255).astype(np.uint8)
+    expected[off] = 0
+    np.testing.assert_array_equal(_coord_to_bgr(coord, background), expected[..., ::-1])
+
+
 def test_round_trip_bgr8_encoding(small_frame: NocsFrame, prefix: Path) -> None:
     write_frame(small_frame, prefix, depth_encoding="bgr8")
     img = cv2.imread(str(frame_files(prefix)["depth"]), cv2.IMREAD_UNCHANGED)

@@ -126,6 +126,20 @@ def test_grazing_surfaces_are_dropped(intrinsics):
     np.testing.assert_array_equal(_noise(depth, cfg=cfg, normals=np.zeros((H, W, 3))), depth)
 
 
+def test_grazing_test_sums_like_einsum():
+    """The column-wise dot products sum in einsum's order: the same dropout, bit for bit."""
+    from scenegrasp.scenes.noise import _grazing, _unit_rays
+
+    normals = np.random.default_rng(3).normal(size=(H, W, 3)).astype(np.float32)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    normals[:10] = 0.0
+    n = normals.reshape(-1, 3)
+    cos = -np.einsum("ij,ij->i", n, np.ascontiguousarray(_unit_rays(INTR).T))
+    limit = np.float32(np.cos(np.radians(75.0)))
+    expected = (np.einsum("ij,ij->i", n, n) > 0.25) & (cos < limit)
+    np.testing.assert_array_equal(_grazing(normals, INTR, 75.0).reshape(-1), expected)
+
+
 @pytest.mark.parametrize("axis", [0, 1])
 def test_lateral_jitter_moves_about_a_third_of_the_pixels_per_axis(axis):
     # a ramp along one axis shows the resampling offsets along that axis

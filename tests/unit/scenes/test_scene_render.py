@@ -272,22 +272,140 @@ def test_shadow_culling_changes_nothing(mug, monkeypatch, room, light_world):
     cast_fraction = []
 
     def spy(origins, *args):
-        out = culling(origins, *args)
-        cast_fraction.append(out[np.any(origins != 0, axis=1)].mean())
-        return out
+        by_objects, by_background = culling(origins, *args)
+        cast_fraction.append((by_objects | by_background)[np.any(origins != 0, axis=1)].mean())
+        return by_objects, by_background
+
+    def cast_all(origins, *args):
+        return np.ones(len(origins), bool), np.ones(len(origins), bool)
 
     culling = scene_render._may_be_blocked
     monkeypatch.setattr(scene_render, "_may_be_blocked", spy)
     culled = render_scene(objects, INTR, background, lighting)
     if not room and light_world[1] > 0:  # lit from above: most table rays are culled
         assert cast_fraction[0] < 0.7
-    monkeypatch.setattr(scene_render, "_may_be_blocked", lambda o, *_: np.ones(len(o), bool))
+    monkeypatch.setattr(scene_render, "_may_be_blocked", cast_all)
     brute = render_scene(objects, INTR, background, lighting)
     np.testing.assert_array_equal(culled.color, brute.color)
     plain = render_scene(objects, INTR, background, dataclasses.replace(lighting, shadows=False))
     assert np.mean(np.any(plain.color != brute.color, axis=-1)) > 0.01  # there are shadows
     if not room:
         assert np.any(culled.mask == 255) and len(np.unique(culled.mask)) == 4
+
+
+# ------------------------------------------------------------------------------ two scenes
+# The renderer casts primary rays into a background scene (without the faces of closed convex
+# surfaces turned away from the camera) and, in the objects' image footprint, into an object
+# scene; shadow rays go to the scenes they may meet. The references below are one embree scene
+# over every face, as the renderer had it before: the results must be the same, bit for bit.
+def _one_scene(objects, background):
+    from embreex.mesh_construction import TriangleMesh
+    from embreex.rtcore_scene import EmbreeScene
+
+    geom = scene_render._assemble(objects, background)
+    offsets = np.cumsum([0] + [len(v) for v in geom.vertices])
+    faces = np.concatenate([f + o for f, o in zip(geom.faces, offsets)]).astype(np.int32)
+    scene = EmbreeScene(robust=True)
+    TriangleMesh(scene, np.concatenate(geom.vertices).astype(np.float32), faces)
+    surface_of_face = np.repeat(np.arange(len(geom.faces)), [len(f) for f in geom.faces])
+    return scene, np.append(surface_of_face, -1)
+
+
+def _reference_hits(objects, background, intr):
+    """(surface, depth, unit normals facing the camera) of every pixel, from one scene."""
+    scene, surface_of_face = _one_scene(objects, background)
+    origins, directions = scene_render._pixel_rays(intr)
+    res = scene.run(origins, directions, output=1)
+    hit = res["primID"] >= 0
+    n = res["Ng"]
+    norm2 = np.einsum("ij,ij->i", n, n)
+    k = np.where(norm2 > 0, 1.0 / np.sqrt(np.maximum(norm2, 1e-30)), 0.0).astype(np.float32)
+    k[np.einsum("ij,ij->i", n, directions) > 0] *= -1.0
+    depth = np.where(hit, res["tfar"], np.float32(0.0))
+    return surface_of_face[res["primID"]], depth, n * k[:, None]
+
+
+def _split_scene_cases(mug):
+    cam, objects, background = _table_scene(mug, room=False)
+    _, _, room = _table_scene(mug, room=True)
+    cases = [(objects, background), (objects, room), (objects, []), ([], background)]
+    mug_objects = [_obj(mug, _rot(25, -40, 10), (0.03, -0.02, 0.62), 0.22, inst=4, cls=6)]
+    cases.append((mug_objects, [BackgroundSurface(_plane(1.1, normal_tilt_deg=-30.0), GREY)]))
+    # the camera inside a closed box (a room): none of its faces may be left out
+    box = trimesh.creation.box([3.0, 3.0, 3.0])
+    cases.append((mug_objects, [BackgroundSurface(box, GREY)]))
+    # objects at the image border, behind the camera and across its plane (sphere footprints)
+    edge = [_obj(mug, t=(0.45, 0.05, 0.7), s=0.3, inst=1), _obj(mug, t=(0.0, 0.0, -0.5), inst=2),
+            _obj(mug, t=(-0.1, 0.0, 0.06), s=0.3, inst=3)]  # fmt: skip
+    cases.append((edge, background))
+    for eye in [(0.6, 0.3, 0.4), (-0.2, 1.2, 0.3)]:  # other views of the table
+        view = Camera.look_at(np.array(eye), np.array([0.0, 0.0, 0.0]), INTR)
+        to_cam, R_wc = view.world_to_camera, view.world_to_cam[:3, :3]
+        moved = [dataclasses.replace(o, rotation=R_wc @ cam.world_to_cam[:3, :3].T @ o.rotation,
+                                     translation=to_cam(cam.camera_to_world(o.translation)))
+                 for o in objects]  # fmt: skip
+        surfaces = [BackgroundSurface(trimesh.Trimesh(to_cam(cam.camera_to_world(b.mesh.vertices)),
+                                                      b.mesh.faces, process=False), b.appearance)
+                    for b in background]  # fmt: skip
+        cases.append((moved, surfaces))
+    return cases
+
+
+def test_split_scenes_give_the_one_scene_primary_hits(mug):
+    footprint_fraction, hidden_faces = [], 0
+    for objects, background in _split_scene_cases(mug):
+        surface, depth, normals = _reference_hits(objects, background, INTR)
+        geom = scene_render._assemble(objects, background)
+        scenes = scene_render._build_scenes(geom, shadows=False)
+        spheres = scene_render._bounding_spheres(geom)
+        footprint = scene_render._object_footprint(geom, spheres, INTR)
+        hits = scene_render._primary_hits(scenes, INTR, footprint)
+        np.testing.assert_array_equal(hits.surface, surface)
+        np.testing.assert_array_equal(hits.depth, depth)
+        np.testing.assert_array_equal(hits.normals, normals)
+        assert np.all(footprint[(surface >= 0) & (surface < len(objects))])
+        footprint_fraction.append(footprint.mean())
+        hidden_faces += sum(scene_render._hidden_back_faces(v, f).sum()
+                            for v, f in zip(geom.vertices[len(objects):], geom.faces[len(objects):]))  # fmt: skip
+    assert min(f for f in footprint_fraction if f > 0) < 0.5  # object rays are culled
+    assert hidden_faces > 0  # and background faces left out
+
+
+def test_split_scenes_give_the_one_scene_shadows(mug):
+    for objects, background in _split_scene_cases(mug)[:4]:
+        scene, _ = _one_scene(objects, background)
+        geom = scene_render._assemble(objects, background)
+        scenes = scene_render._build_scenes(geom, shadows=True)
+        spheres = scene_render._bounding_spheres(geom)
+        hits = scene_render._primary_hits(scenes, INTR, np.ones(INTR.width * INTR.height, bool))
+        origins = hits.points + np.float32(scene_render.SHADOW_OFFSET) * hits.normals
+        for light in ([0.3, -1.0, -0.4], [-0.7, -0.2, 0.5], [0.1, 0.9, -0.2]):
+            l32 = (np.asarray(light) / np.linalg.norm(light)).astype(np.float32)
+            ndl = hits.normals @ l32
+            expected = ndl.copy()
+            lit = np.flatnonzero(ndl > 0)
+            blocked = scene.run(origins[lit], l32[None], query="OCCLUDED") != -1
+            expected[lit[blocked]] = 0.0
+            occluders = scene_render._occluders(geom, spheres)
+            scene_render._shadow(ndl, l32, origins, scenes, occluders)
+            np.testing.assert_array_equal(ndl, expected)
+
+
+def test_back_faces_are_left_out_only_of_closed_convex_surfaces():
+    box = trimesh.creation.box([0.4, 0.3, 0.2])
+    box.apply_translation([0.5, 0.4, 1.0])  # the camera sees its -x, -y and -z sides
+    hidden = scene_render._hidden_back_faces(box.vertices, box.faces)
+    assert hidden.sum() == 6 and np.all(box.face_normals[hidden] @ [0.5, 0.4, 1.0] > 0)
+    plane = _plane(1.0)  # open: both sides are visible
+    assert not scene_render._hidden_back_faces(plane.vertices, plane.faces).any()
+    inside = trimesh.creation.box([3.0, 3.0, 3.0])  # the camera is inside
+    assert not scene_render._hidden_back_faces(inside.vertices, inside.faces).any()
+    flipped = box.copy()
+    flipped.invert()  # inward normals
+    assert not scene_render._hidden_back_faces(flipped.vertices, flipped.faces).any()
+    mug = generate_object("mug", 3)  # closed, not convex
+    lifted = mug.vertices + np.array([0.0, 0.0, 1.0])
+    assert not scene_render._hidden_back_faces(lifted, mug.faces).any()
 
 
 def test_specular_highlight_brightens_the_sphere():
