@@ -14,7 +14,7 @@ task_name: bench_scenes
 
 objects_root: ${paths.data_dir}/generated/objects/default
 out_dir: null             # set by the bench (a scratch folder of the run)
-scenes_to_time: 12        # scenes of the timed run (x scenes.config.frames_per_scene frames)
+scenes_to_time: 24        # scenes of the timed run (x scenes.config.frames_per_scene frames)
 seed: 0
 workers: null             # null: every CPU
 start_method: spawn

@@ -8,7 +8,8 @@ Inputs: a dataset split (``root``, ``split``: ours, NOCS CAMERA or REAL through
 Scored (REFERENCE section 6): NOCS pose/detection mAP (:mod:`.pose`, exact IoU or
 ``pose.legacy_iou=true`` for the published numbers), Chamfer per category (:mod:`.shape`), grasp
 success against coverage with the analytic check against the ground-truth scene (:mod:`
-.grasp_success`; frames need their ``_grasps.npz``), and optionally (``physics.enabled``) the
+.grasp_success`; frames need their ``_grasps.npz``; the ground-truth grasps are those of the
+counted objects, at least ``min_visible_pixels`` visible), and optionally (``physics.enabled``) the
 pybullet check of the top predicted grasps of the first ``physics.max_frames`` frames.
 
 Written to ``out_dir`` (default: the run folder): ``metrics.json`` (everything, including the
@@ -128,6 +129,8 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
         gts = evaluated_instances(frame, int(cfg.min_visible_pixels))
         grasp_path = Path(f"{root.prefix(i)}_grasps.npz")
         gt_grasps = SceneGrasps.load(grasp_path) if grasp_path.is_file() else None
+        if gt_grasps is not None:  # grasps of objects nobody can see are not ground truth
+            gt_grasps = gt_grasps.subset(np.isin(gt_grasps.inst_ids, [g.inst_id for g in gts]))
         if use_oracle:
             pred: FramePrediction | None = oracle_frame(frame, gt_grasps, mesh_for, oracle)
         else:

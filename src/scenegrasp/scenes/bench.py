@@ -10,8 +10,8 @@ and the neighbours.
 Records: ``scenes/frames_per_s`` (wall clock of the whole run, worker start-up and the
 per-process caches of meshes and distance grids included: what a user waits for),
 ``scenes/steady_frames_per_s`` (the same without each worker's first scene, when its caches
-fill), and the per-frame median of each stage (layout (per scene, shared by its views),
-setup, render, noise, grasps, write) in ms, one worker's time.
+fill), and the median of each stage in ms, one worker's time: per scene (shared by its views)
+the layout and the scene-grasp filtering, per frame the setup, render, noise and write.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def run_bench_scenes(cfg: DictConfig) -> list[BenchRecord]:
     ]
     for stage in ("layout", "setup", "render", "noise", "grasps", "write"):
         values = [f["seconds"].get(stage, 0.0) for f in frames]
-        if stage == "layout":  # once per scene, shared by its views
+        if stage in ("layout", "grasps"):  # once per scene, shared by its views
             values = [v for v in values if v > 0]
         records.append(BenchRecord(f"scenes/{stage}_ms_median",
                                    1e3 * statistics.median(values), "ms", settings))  # fmt: skip

@@ -137,6 +137,12 @@ class SceneGrasps:
                            inst_ids=self.inst_ids, point_index=self.point_index,
                            meta=dict(self.meta))  # fmt: skip
 
+    def subset(self, keep: np.ndarray) -> SceneGrasps:
+        """The grasps selected by ``keep`` ((G,) bool or indices)."""
+        return SceneGrasps(poses=self.poses[keep], widths=self.widths[keep],
+                           contacts=self.contacts[keep], inst_ids=self.inst_ids[keep],
+                           point_index=self.point_index[keep], meta=dict(self.meta))  # fmt: skip
+
     def of_instance(self, inst_id: int) -> np.ndarray:
         """(G_i,) indices of the grasps of one instance."""
         return np.nonzero(self.inst_ids == inst_id)[0]
