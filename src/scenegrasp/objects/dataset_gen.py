@@ -767,6 +767,10 @@ def generate_object_set(cfg: DictConfig, backend: Backend | None = None) -> Path
         )  # fmt: skip
 
         _generate(todo, out_dir, cfg, backend, manifest, workers, start_method)
+        # a worker killed mid-write (a crash breaks the pool) leaves its temp file behind
+        stray = _remove_stray_temp_files(out_dir)
+        if stray:
+            log.info("removed %d temp file(s) of workers that died while writing", stray)
 
         summary = manifest.summary()
         if preview_writer is not None and summary["ok"]:
