@@ -6,6 +6,8 @@
 #       frame=data/generated/scenes/default/test/00000/0000          # a NOCS-layout prefix
 #   scenegrasp predict scene_checkpoint=<ckpt> rgb=img.png depth=depth.png \
 #       intrinsics=[591.0125,590.16775,322.525,244.11084]             # fx, fy, cx, cy
+#   scenegrasp predict scene_checkpoint=<ckpt> root=data/generated/scenes/default split=test
+#       (a whole split -> predictions.npz; then scenegrasp eval predictions=<it> root=... split=test)
 defaults:
   - paths: default
   - hydra: default
@@ -23,6 +25,11 @@ rgb: null
 depth: null
 intrinsics: null           # [fx, fy, cx, cy] or a 3x3 K; needed with rgb/depth
 frame_id: null             # the id in predictions.npz; null: from the frame path / file name
+# ... or a whole split of a NOCS-layout root: one predictions.npz for `scenegrasp eval`
+root: null
+split: test
+flavour: auto
+max_frames: null
 
 device: cpu
 resample: true             # resample into the training camera when the checkpoint's is known

@@ -11,11 +11,16 @@ Output, in ``out_dir`` (default the run folder): ``predictions.json`` (readable:
 class, score, R, t, scale, size, points, top grasps), ``predictions.npz`` (one-frame
 :class:`~scenegrasp.evaluation.predictions.PredictionSet`, for ``scenegrasp eval``),
 ``overlay.png`` and ``scene.glb`` (:mod:`scenegrasp.inference.overlay`).
+
+With ``root=<NOCS-layout root> split=<split>`` every frame of the split is predicted instead,
+into one ``predictions.npz`` (and a ``predictions.json`` summary with frames per second): what
+``scenegrasp eval predictions=<it> root=<root> split=<split>`` scores.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -142,8 +147,44 @@ def _predictor(cfg: DictConfig) -> Predictor:
     )  # fmt: skip
 
 
+def predict_split(cfg: DictConfig, predictor: Predictor) -> dict[str, Any]:
+    """Every frame of ``cfg.root`` / ``cfg.split`` -> one ``predictions.npz`` for ``scenegrasp
+    eval`` (frames are read one at a time; the sensor depth, as a camera would give it)."""
+    from scenegrasp.nocs.root import NocsRoot
+
+    root = NocsRoot(str(cfg.root), str(cfg.split), flavour=str(cfg.get("flavour") or "auto"),
+                    recover_poses=False, max_frames=cfg.get("max_frames"))  # fmt: skip
+    out_dir = Path(str(cfg.get("out_dir") or cfg.paths.output_dir))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frames, n_objects, t0 = [], 0, time.perf_counter()
+    for i in range(len(root)):
+        frame = root[i]
+        objects = predictor.predict(frame.color, frame.depth, frame.intrinsics)
+        frames.append(to_frame_prediction(frame.frame_id, objects))
+        n_objects += len(objects)
+        if (i + 1) % 20 == 0:
+            log.info(
+                "predicted %d / %d frames (%.1f s)", i + 1, len(root), time.perf_counter() - t0
+            )
+    path = PredictionSet.from_frames(
+        frames, method="scenegrasp", scene_checkpoint=str(cfg.scene_checkpoint),
+        root=str(cfg.root), split=str(cfg.split),
+    ).save(out_dir / "predictions.npz")  # fmt: skip
+    seconds = time.perf_counter() - t0
+    summary = {"root": str(cfg.root), "split": str(cfg.split), "frames": len(root),
+               "num_objects": n_objects, "seconds": seconds,
+               "frames_per_s": len(root) / seconds if seconds > 0 else None,
+               "scene_checkpoint": str(cfg.scene_checkpoint), "files": [path.name]}  # fmt: skip
+    write_json_atomic(out_dir / "predictions.json", summary)
+    log.info("%d frames, %d objects -> %s (score it: scenegrasp eval predictions=%s root=%s "
+             "split=%s)", len(root), n_objects, path, path, cfg.root, cfg.split)  # fmt: skip
+    return summary
+
+
 def run_predict(cfg: DictConfig) -> dict[str, Any]:
     """The ``predict`` task (module docstring); returns the summary written to the JSON."""
+    if cfg.get("root"):
+        return predict_split(cfg, _predictor(cfg))
     frame_id, rgb, depth, K = load_inputs(cfg)
     predictor = _predictor(cfg)
     objects = predictor.predict(rgb, depth, K)

@@ -261,3 +261,23 @@ def test_predict_command_with_no_detections(checkpoints, tmp_path):
     )
     assert summary["num_objects"] == 0 and (out / "scene.glb").stat().st_size > 0
     assert len(PredictionSet.load(out / "predictions.npz").frames[summary["frame_id"]].objects) == 0
+
+
+def test_predict_a_whole_split_then_evaluate_it(checkpoints, tmp_path):
+    """predict root=... split=... writes one prediction set that `scenegrasp eval` scores."""
+    from scenegrasp.evaluation.run import evaluate_split
+
+    root = checkpoints["frame"].parents[2]
+    out = tmp_path / "split"
+    summary = run_predict(_predict_cfg(
+        tmp_path, f"scene_checkpoint={checkpoints['scene']}",
+        f"shape_checkpoint={checkpoints['shape']}", f"root={root}", "split=test",
+        "heatmap_threshold=0.0", "gs_threshold=0.0", "max_peaks=3", f"out_dir={out}",
+    ))  # fmt: skip
+    ps = PredictionSet.load(out / "predictions.npz")
+    assert len(ps) == summary["frames"] > 0 and summary["num_objects"] > 0
+    result = evaluate_split(compose_config(
+        "eval", [f"predictions={out / 'predictions.npz'}", f"root={root}", "split=test",
+                 "shape.n_gt_points=128"], output_dir=tmp_path / "eval"))  # fmt: skip
+    assert result["missing_frames"] == [] and result["frames"] == summary["frames"]
+    assert 0.0 <= result["pose"]["iou25"] <= 100.0  # an untrained network: any honest number
