@@ -45,10 +45,10 @@ from scenegrasp.models.scene_net.decode import Detections, decode_batch
 from scenegrasp.models.scene_net.network import SceneGraspNet, SceneGraspNetConfig
 from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
-    _build,
     _factory_spec,
     _plain,
     _scalar,
+    build_optimizers,
     read_checkpoint,
 )
 
@@ -319,19 +319,8 @@ class SceneGraspModule(pl.LightningModule):
         return spec
 
     def configure_optimizers(self) -> Any:
-        optimizer = _build(self.hparams["optimizer"], self.parameters())
-        spec = self._scheduler_spec()
-        if spec is None:
-            return optimizer
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {
-                "scheduler": _build(spec, optimizer),
-                "interval": self.hparams["scheduler_interval"],
-                "frequency": 1,
-                "name": "train/lr",
-            },
-        }
+        return build_optimizers(self.parameters(), self.hparams["optimizer"],
+                                self._scheduler_spec(), self.hparams["scheduler_interval"])  # fmt: skip
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[CHECKPOINT_KEY] = {

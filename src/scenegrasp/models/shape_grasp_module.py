@@ -132,6 +132,25 @@ def _build(spec: Mapping[str, Any], first: Any) -> Any:
     return get_object(spec["_target_"])(first, **kwargs)
 
 
+def build_optimizers(params: Iterable[Any], optimizer: Mapping[str, Any],
+                     scheduler: Mapping[str, Any] | None, interval: str) -> Any:  # fmt: skip
+    """What ``configure_optimizers`` returns for plain ``_target_`` specs: the optimiser alone,
+    or with its LR scheduler stepping every ``interval`` (``"epoch"`` | ``"step"``), logged as
+    ``train/lr``."""
+    built = _build(optimizer, params)
+    if scheduler is None:
+        return built
+    return {
+        "optimizer": built,
+        "lr_scheduler": {
+            "scheduler": _build(scheduler, built),
+            "interval": interval,
+            "frequency": 1,
+            "name": "train/lr",
+        },
+    }
+
+
 def _model_config(value: ShapeGraspAEConfig | Mapping[str, Any] | None) -> ShapeGraspAEConfig:
     return dataclass_from_config(ShapeGraspAEConfig, value, "model")
 
@@ -265,20 +284,8 @@ class ShapeGraspModule(pl.LightningModule):
 
     # ---------------------------------------------------------------------------------------
     def configure_optimizers(self) -> Any:
-        optimizer = _build(self.hparams["optimizer"], self.parameters())
-        spec = self.hparams["scheduler"]
-        if spec is None:
-            return optimizer
-        scheduler = _build(spec, optimizer)
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {
-                "scheduler": scheduler,
-                "interval": self.hparams["scheduler_interval"],
-                "frequency": 1,
-                "name": "train/lr",
-            },
-        }
+        return build_optimizers(self.parameters(), self.hparams["optimizer"],
+                                self.hparams["scheduler"], self.hparams["scheduler_interval"])  # fmt: skip
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[CHECKPOINT_KEY] = {
