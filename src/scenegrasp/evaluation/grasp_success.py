@@ -76,6 +76,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from scenegrasp.geometry.sdf import SDFGrid
+from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
 from scenegrasp.gripper import PandaGripper
 from scenegrasp.nocs.frame import BACKGROUND_ID, NocsFrame, NocsInstance
@@ -346,8 +347,7 @@ def posed_object(
     """A posed instance: its mesh in the camera frame and its scaled grid with the rigid pose."""
     assert inst.rotation is not None and inst.translation is not None and inst.scale is not None
     grid, approximate = cache.grid((inst.synset, inst.model_id), canonical)
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = inst.rotation, inst.translation
+    pose = similarity_matrix(inst.rotation, inst.translation)
     local = trimesh.Trimesh(inst.scale * np.asarray(canonical.vertices, dtype=np.float64),
                             np.asarray(canonical.faces), process=False)  # fmt: skip
     posed = trimesh.Trimesh(local.vertices @ pose[:3, :3].T + pose[:3, 3], local.faces,

@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 
 from scenegrasp.config import ScenegraspError
+from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.objects.categories import CATEGORIES, ID_TO_CATEGORY
 from scenegrasp.utils.io import atomic_path
 
@@ -219,10 +220,7 @@ class PredictedObject:
 
     def pose_matrix(self) -> np.ndarray:
         """(4, 4) similarity ``[[s R, t], [0, 1]]`` mapping canonical to camera points."""
-        out = np.eye(4)
-        out[:3, :3] = self.scale * self.rotation
-        out[:3, 3] = self.translation
-        return out
+        return similarity_matrix(self.rotation, self.translation, self.scale)
 
 
 @dataclass

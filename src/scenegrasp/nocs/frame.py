@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.objects.categories import ID_TO_CATEGORY
 
 __all__ = ["BACKGROUND_ID", "NocsFrame", "NocsInstance"]
@@ -112,10 +113,7 @@ class NocsInstance:
         """(4, 4) similarity ``[[s R, t], [0, 1]]`` mapping canonical to camera points."""
         if not self.has_pose:
             raise ValueError(f"instance {self.inst_id} ({self.model_id}) has no pose")
-        out = np.eye(4)
-        out[:3, :3] = self.scale * self.rotation  # type: ignore[operator]
-        out[:3, 3] = self.translation
-        return out
+        return similarity_matrix(self.rotation, self.translation, self.scale)  # type: ignore[arg-type]
 
     def to_camera(self, canonical_points: np.ndarray) -> np.ndarray:
         """(..., 3) canonical points -> (..., 3) camera-frame points (metres)."""

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from scenegrasp.geometry.sdf import SDFGrid
+from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.grasps.collision import CollisionWorld
 from scenegrasp.grasps.labeller import LabellerConfig, open_hand_collides
 from scenegrasp.grasps.labels import GraspLabels
@@ -178,12 +179,6 @@ def _labels(path: str) -> GraspLabels:
     return GraspLabels.load(path)
 
 
-def _rigid(obj: PlacedObject) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = obj.rotation, obj.translation
-    return pose
-
-
 class SceneGraspLabeller:
     """Turns a layout's object labels into the frame's collision-free grasps."""
 
@@ -199,7 +194,10 @@ class SceneGraspLabeller:
         for j, other in enumerate(layout.objects):
             gap = np.linalg.norm(other.translation - obj.translation)
             if j != index and gap < (obj.scale + other.scale) / 2.0 + self.config.reach:
-                world.add_grid(self._grids(other).scaled(other.scale), _rigid(other))
+                world.add_grid(
+                    self._grids(other).scaled(other.scale),
+                    similarity_matrix(other.rotation, other.translation),
+                )
         return world
 
     def object_grasps(self, layout: SceneLayout, index: int) -> dict[str, np.ndarray]:

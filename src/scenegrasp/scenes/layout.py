@@ -33,6 +33,7 @@ import numpy as np
 import trimesh
 
 from scenegrasp.config import ConfigError
+from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.objects.categories import CATEGORIES, DISTRACTOR, get_category
 from scenegrasp.objects.object_set import ObjectItem, ObjectSet
 from scenegrasp.vis.camera import Camera, Intrinsics, look_at_pose
@@ -165,10 +166,7 @@ class PlacedObject:
 
     def world_pose(self) -> np.ndarray:
         """(4, 4) similarity canonical -> world."""
-        out = np.eye(4)
-        out[:3, :3] = self.scale * self.rotation
-        out[:3, 3] = self.translation
-        return out
+        return similarity_matrix(self.rotation, self.translation, self.scale)
 
 
 @dataclass
