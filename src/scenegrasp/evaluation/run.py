@@ -20,7 +20,6 @@ the paper's), ``tables.md``, ``pose_map.png`` and ``success_coverage.png``.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,7 +38,7 @@ from scenegrasp.nocs.frame import NocsFrame, NocsInstance
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import CATEGORY_NAMES
 from scenegrasp.scenes.grasps import SceneGrasps
-from scenegrasp.utils.io import write_json_atomic
+from scenegrasp.utils.io import to_jsonable, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -218,18 +217,6 @@ def run_eval(cfg: DictConfig) -> Path:
             "Paper rows: NOCS REAL-test (REFERENCE section 8), for orientation only.\n\n")  # fmt: skip
     write_tables(out_dir, tables, note)
     write_plots(out_dir, result["pose"], curve)
-    write_json_atomic(out_dir / "metrics.json", _jsonable(result))
+    write_json_atomic(out_dir / "metrics.json", to_jsonable(result, nonfinite_to_text=True))
     log.info("tables and plots in %s (%.1f s)", out_dir, result["seconds"])
     return out_dir
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None if math.isnan(value) else str(value)
-    return value

@@ -58,7 +58,7 @@ import numpy as np
 from scenegrasp.config import ScenegraspError
 from scenegrasp.nocs.frame import BACKGROUND_ID, NocsFrame, NocsInstance
 from scenegrasp.objects.categories import ID_TO_CATEGORY, SYNSET_TO_CATEGORY
-from scenegrasp.utils.io import read_json, write_bytes_atomic, write_json_atomic
+from scenegrasp.utils.io import read_json, to_jsonable, write_bytes_atomic, write_json_atomic
 
 __all__ = [
     "BGR8_NO_READING",
@@ -196,19 +196,6 @@ def _meta_text(instances: Sequence[NocsInstance], meta_format: str, path: Path) 
     return "".join(line + "\n" for line in lines)
 
 
-def _jsonable(value: Any) -> Any:
-    """Numpy arrays/scalars (also nested in dicts/lists) -> plain Python for JSON."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 def _label_dict(frame: NocsFrame) -> dict[str, Any]:
     instances = []
     for inst in frame.instances:
@@ -218,12 +205,12 @@ def _label_dict(frame: NocsFrame) -> dict[str, Any]:
                 "class_id": inst.class_id,
                 "model_id": inst.model_id,
                 "synset": inst.synset,
-                "rotation": _jsonable(inst.rotation),
-                "translation": _jsonable(inst.translation),
+                "rotation": to_jsonable(inst.rotation),
+                "translation": to_jsonable(inst.translation),
                 "scale": inst.scale,
-                "size": _jsonable(inst.size),
+                "size": to_jsonable(inst.size),
                 "handle_visible": inst.handle_visible,
-                "extra": _jsonable(inst.extra),
+                "extra": to_jsonable(inst.extra),
             }
         )
     return {
@@ -231,7 +218,7 @@ def _label_dict(frame: NocsFrame) -> dict[str, Any]:
         "intrinsics": frame.intrinsics.tolist(),
         "depth_unit": "mm",
         "instances": instances,
-        "frame": _jsonable(frame.extra),
+        "frame": to_jsonable(frame.extra),
     }
 
 

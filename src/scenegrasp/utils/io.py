@@ -11,12 +11,14 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 TEMP_SUFFIX = ".tmp"
@@ -69,6 +71,28 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
 def write_text_atomic(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically; returns ``path``."""
     return write_bytes_atomic(path, text.encode(encoding))
+
+
+def to_jsonable(value: Any, *, nonfinite_to_text: bool = False) -> Any:
+    """Numpy arrays and scalars, also nested in dicts, lists and tuples, as plain Python for JSON.
+
+    With ``nonfinite_to_text`` a NaN becomes ``None`` and an infinity the string ``"inf"`` or
+    ``"-inf"`` (JSON has neither); otherwise they stay floats, which :func:`write_json_atomic`
+    refuses.
+    """
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, dict):
+        return {
+            str(k): to_jsonable(v, nonfinite_to_text=nonfinite_to_text) for k, v in value.items()
+        }
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v, nonfinite_to_text=nonfinite_to_text) for v in value]
+    if nonfinite_to_text and isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else str(value)
+    return value
 
 
 def write_json_atomic(
