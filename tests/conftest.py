@@ -19,3 +19,12 @@ def restore_logging() -> Iterator[None]:
             handler.close()
     root.handlers[:] = saved[0]
     root.setLevel(saved[1])
+
+
+@pytest.fixture
+def clean_run_env(monkeypatch, restore_logging) -> Iterator[None]:
+    """No stray environment for CLI/training runs (W&B mode and folder, the root dir), and the
+    logging set-up of Hydra runs undone afterwards."""
+    for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
+        monkeypatch.delenv(var, raising=False)
+    yield

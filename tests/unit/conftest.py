@@ -63,3 +63,23 @@ def tiny_object_set_spec() -> dict:
         "scales": TINY_SCALES,
         "n_points": TINY_POINTS,
     }
+
+
+@pytest.fixture(scope="session")
+def make_scene_root(tmp_path_factory, tiny_object_set):
+    """``make(name, *overrides)``: a scene root generated from :func:`tiny_object_set` with
+    ``scenes=tiny`` in-process (no contact sheet), plus Hydra ``overrides``; returns its path."""
+    from scenegrasp.config import compose_config
+    from scenegrasp.scenes.generate import run_generate_scenes
+
+    def make(name: str, *overrides: str) -> Path:
+        tmp = tmp_path_factory.mktemp(name)
+        cfg = compose_config(
+            "generate_scenes",
+            ["scenes=tiny", f"objects_root={tiny_object_set}", f"out_dir={tmp / 'scenes'}",
+             "workers=0", "contact_sheet.enabled=false", *overrides],
+            output_dir=tmp / "run",
+        )  # fmt: skip
+        return run_generate_scenes(cfg)
+
+    return make

@@ -16,7 +16,6 @@ from scenegrasp.evaluation.predictions import (
 )
 from scenegrasp.evaluation.run import _mesh_lookup, evaluate_split, run_eval
 from scenegrasp.nocs.root import NocsRoot
-from scenegrasp.scenes.generate import run_generate_scenes
 from scenegrasp.scenes.grasps import SceneGrasps
 from scenegrasp.utils.io import read_json
 
@@ -25,16 +24,9 @@ POSE_KEYS = ("iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "5deg10cm", "10deg
 
 
 @pytest.fixture(scope="module")
-def scene_root(tmp_path_factory, tiny_object_set):
-    tmp = tmp_path_factory.mktemp("eval_scenes")
-    cfg = compose_config(
-        "generate_scenes",
-        ["scenes=tiny", f"objects_root={tiny_object_set}", f"out_dir={tmp / 'scenes'}",
-         "workers=0", "contact_sheet.enabled=false", "scenes.splits={train: 0, val: 0, test: 3}",
-         "scenes.config.layout.n_objects=[2,3]"],
-        output_dir=tmp / "run",
-    )  # fmt: skip
-    return run_generate_scenes(cfg)
+def scene_root(make_scene_root):
+    return make_scene_root("eval_scenes", "scenes.splits={train: 0, val: 0, test: 3}",
+                           "scenes.config.layout.n_objects=[2,3]")  # fmt: skip
 
 
 def _cfg(tmp_path, root, *overrides):

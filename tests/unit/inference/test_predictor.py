@@ -22,22 +22,17 @@ from scenegrasp.inference.overlay import build_scene, draw_overlay
 from scenegrasp.inference.predict_task import run_predict
 from scenegrasp.inference.predictor import InputError, Predictor, TrainingCamera, prepare_depth
 from scenegrasp.nocs.io import read_frame
-from scenegrasp.scenes.generate import run_generate_scenes
 from scenegrasp.training.train import train_shapegrasp
 from scenegrasp.training.train_scene import train_scenegrasp
 
 LOW = {"heatmap_threshold": 0.0, "min_distance": 4, "max_peaks": 6, "gs_threshold": 0.0}
 
 
-@pytest.fixture(autouse=True)
-def _quiet(monkeypatch, restore_logging):
-    for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
-        monkeypatch.delenv(var, raising=False)
-    yield
+pytestmark = pytest.mark.usefixtures("clean_run_env")
 
 
 @pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory, tiny_object_set) -> dict:
+def checkpoints(tmp_path_factory, tiny_object_set, make_scene_root) -> dict:
     tmp = tmp_path_factory.mktemp("predictor")
     s1 = tmp / "stage1"
     summary1 = train_shapegrasp(compose_config(
@@ -48,13 +43,8 @@ def checkpoints(tmp_path_factory, tiny_object_set) -> dict:
         output_dir=s1,
     ))  # fmt: skip
     shape_ckpt = s1 / summary1["best_checkpoint"]
-    root = run_generate_scenes(compose_config(
-        "generate_scenes",
-        ["scenes=tiny", f"objects_root={tiny_object_set}", f"out_dir={tmp / 'scenes'}",
-         "workers=0", "contact_sheet.enabled=false", "scenes.config.intrinsics.height=128",
-         "scenes.config.intrinsics.cy=63.5"],
-        output_dir=tmp / "gen",
-    ))  # fmt: skip
+    root = make_scene_root("predictor_scenes", "scenes.config.intrinsics.height=128",
+                           "scenes.config.intrinsics.cy=63.5")  # fmt: skip
     s2 = tmp / "stage2"
     summary2 = train_scenegrasp(compose_config(
         "train_scenegrasp",

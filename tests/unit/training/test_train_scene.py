@@ -20,30 +20,18 @@ from scenegrasp import cli
 from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.models.scene_module import load_scene_weights
 from scenegrasp.models.scene_net.network import SceneGraspNet, SceneGraspNetConfig
-from scenegrasp.scenes.generate import run_generate_scenes
 from scenegrasp.training.train_scene import train_scenegrasp
 
 STEPS_PER_EPOCH = 2  # 2 train scenes x 2 frames, batch 2
 
 
-@pytest.fixture(autouse=True)
-def _quiet(monkeypatch, restore_logging):
-    for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
-        monkeypatch.delenv(var, raising=False)
-    yield
+pytestmark = pytest.mark.usefixtures("clean_run_env")
 
 
 @pytest.fixture(scope="module")
-def scene_root(tmp_path_factory, tiny_object_set) -> Path:
-    tmp = tmp_path_factory.mktemp("scenes")
-    cfg = compose_config(
-        "generate_scenes",
-        ["scenes=tiny", f"objects_root={tiny_object_set}", f"out_dir={tmp / 'scenes'}",
-         "workers=0", "contact_sheet.enabled=false", "scenes.config.intrinsics.height=128",
-         "scenes.config.intrinsics.cy=63.5"],
-        output_dir=tmp / "run",
-    )  # fmt: skip
-    return run_generate_scenes(cfg)
+def scene_root(make_scene_root) -> Path:
+    return make_scene_root("scenes", "scenes.config.intrinsics.height=128",
+                           "scenes.config.intrinsics.cy=63.5")  # fmt: skip
 
 
 def _cfg(run_dir: Path, root: Path, *overrides: str):

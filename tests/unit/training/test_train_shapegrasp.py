@@ -38,12 +38,7 @@ REPO_CONF = Path(__file__).resolve().parents[3] / "conf"
 TINY_STEPS_PER_EPOCH = 2  # 4 train instances x 2 scales, batch 4
 
 
-@pytest.fixture(autouse=True)
-def _quiet(monkeypatch, restore_logging):
-    """No stray env (W&B, root dir), and undo the logging set-up of CLI runs."""
-    for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
-        monkeypatch.delenv(var, raising=False)
-    yield
+pytestmark = pytest.mark.usefixtures("clean_run_env")
 
 
 @pytest.fixture(scope="module")
