@@ -7,12 +7,13 @@
 #   scenegrasp train shapegrasp experiment=stage1_cpu
 #
 # Why these numbers. Measured on the 2-core dev machine (median of 5 steps, batch 16): a
-# training step of the paper-sized network (N = 2048 points in and out) costs ~130 ms per item,
-# N = 1024 in and out ~52 ms; the cost is in the encoder over the input points and in the
-# Chamfer / label-transfer terms (quadratic in N), not in the decoder's width. Batching buys
-# almost nothing on a CPU (compute bound). So N = 2048 fits only 3-4 epochs in the hour, too
+# training step of the paper-sized network (N = 2048 points in and out) costs 176-224 ms per item,
+# N = 1024 in and out 69-81 ms (experiments/stage1_step_cost.py): the encoder runs over N input
+# points and the Chamfer / label-transfer terms are quadratic in N. Batching buys almost nothing
+# on a CPU (compute bound). So N = 2048 fits only 3-4 epochs in the hour, too
 # few for the grasp heads, which only train once the shape passes the Chamfer gate
-# (theta_chamfer 0.0028); N = 1024 fits ~15. top_k keeps the paper's quarter of the points
+# (theta_chamfer 0.0028); N = 1024 fits ~10-15 (9 in the measured run, other jobs sharing the
+# machine). top_k keeps the paper's quarter of the points
 # (512 of 2048 -> 256 of 1024). Batch 16 gives 225 updates per epoch; Adam at lr 5e-4 (5x the
 # paper's 1e-4, which is meant for a far longer run), halved every 900 steps (the paper's step
 # decay, counted in steps because how many epochs fit the hour depends on the machine).

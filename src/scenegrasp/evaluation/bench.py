@@ -2,7 +2,7 @@
 
 * ``eval/pose_map_seconds``: NOCS pose mAP (all reported metrics and the curves) of ``n_frames``
   synthetic frames with ``n_objects`` ground-truth objects each (plus false positives), exact
-  IoU, and the same with ``legacy_iou`` (:func:`~scenegrasp.evaluation.pose_metric.bench_pose_map`);
+  IoU, and the same with ``legacy_iou``, with the IoU75 each gives on those frames;
 * ``eval/grasp_check_per_s``: analytic grasp checks per second on a 5-object table-top scene,
   for plausible predictions and for collision-free ones (the box test's worst case)
   (:func:`~scenegrasp.evaluation.grasp_success.bench_grasp_check`).
@@ -28,10 +28,12 @@ def run_bench_eval(cfg: DictConfig) -> list[BenchRecord]:
     records = []
     for legacy in (False, True):
         t0 = time.perf_counter()
-        evaluate_pose(preds, gts, PoseEvalConfig(legacy_iou=legacy))
+        result = evaluate_pose(preds, gts, PoseEvalConfig(legacy_iou=legacy))
         seconds = time.perf_counter() - t0
         settings = {**base, "iou": "legacy" if legacy else "exact"}
         records.append(BenchRecord("eval/pose_map_seconds", seconds, "s", settings))
+        # the same synthetic predictions under both IoUs: how far the legacy one inflates
+        records.append(BenchRecord("eval/iou75", float(result["iou75"]), "%", settings))
     grasp = bench_grasp_check(int(cfg.n_grasps), int(cfg.repeats), int(cfg.seed))
     for workload in ("random", "free"):
         if f"{workload}_grasps_per_s" in grasp:
