@@ -5,12 +5,11 @@
 #   scenegrasp embed objects checkpoint=<stage-1 best ckpt> root=data/generated/scenes/default
 #   scenegrasp train scenegrasp experiment=stage2_cpu
 #
-# Expected time: NOT measured yet. Estimate: the fast preset costs 2.2 GFLOP per 640x480 frame
-# forward, ~7 GFLOP with the backward; at the ~20-40 GFLOP/s a 2-core CPU sustains that is
-# ~0.2-0.4 s per frame, plus ~50 ms of target making per frame. max_time caps fitting at
-# 3 h whatever the machine; validation (with the pose mAP) runs every epoch. Resume a killed
-# run with hydra.run.dir=<run folder>. The paper-quality run wants scene_net=paper trainer=gpu
-# data.batch_size=64.
+# Time: a batch of 8 at 640x480 took 3.1-3.3 s on 2 CPU cores (two 15-step probes), so an
+# epoch (1000 frames) is ~7 min and the 8 epochs ~60 min with validation; max_time caps it at
+# 80 min. experiments/stage2_cpu.sh runs it and records the wall clock. Resume a killed run
+# with hydra.run.dir=<run folder>. The paper-quality run wants scene_net=paper trainer=gpu
+# data.batch_size=64 trainer.max_epochs=<many>.
 data:
   root: ${paths.data_dir}/generated/scenes/default
   embeddings_path: ${data.root}/embeddings.npz
@@ -27,7 +26,7 @@ model:
   val_pose_map: true
 
 trainer:
-  max_epochs: 20
-  max_time: "00:03:00:00"
+  max_epochs: 8
+  max_time: "00:01:20:00"
   log_every_n_steps: 10
   num_sanity_val_steps: 0

@@ -100,6 +100,10 @@ COMMANDS: tuple[Command, ...] = (
             "train the stage-2 scene network (SceneGrasp-Net)"),
     Command("predict", None, "predict", "scenegrasp.inference.predict_task:run_predict",
             "the trained model on one RGB-D image: poses, shapes, grasps, overlay, 3D scene"),
+    Command("export", None, "export", "scenegrasp.inference.export_task:run_export",
+            "the trained predictor as ONNX graphs (checked against torch) for onnxruntime"),
+    Command("bench", "predict", "bench_predict", "scenegrasp.inference.bench_predict:run_bench_predict",
+            "end-to-end predictor frames per second per preset, size, backend and K", bench=True),
 )  # fmt: skip
 
 

@@ -133,18 +133,26 @@ def object_summary(obj: InferenceObject, top_grasps: int) -> dict[str, Any]:
 
 
 def _predictor(cfg: DictConfig) -> Predictor:
+    overrides = {k: cfg[k] for k in ("heatmap_threshold", "min_distance") if cfg.get(k) is not None}
+    settings = {"resample": bool(cfg.get("resample", True)),
+                "max_peaks": int(cfg.get("max_peaks", 50)),
+                "gs_threshold": float(cfg.get("gs_threshold", 0.5)), **overrides}  # fmt: skip
+    if cfg.get("onnx_dir"):
+        if cfg.get("scene_checkpoint"):
+            raise InputError("give scene_checkpoint or onnx_dir, not both")
+        return Predictor.from_onnx(str(cfg.onnx_dir), **settings)
     if not cfg.get("scene_checkpoint"):
-        raise InputError("scene_checkpoint=<stage-2 .ckpt> is required")
+        raise InputError("scene_checkpoint=<stage-2 .ckpt> (or onnx_dir=<export>) is required")
     scene = _need_file(cfg.scene_checkpoint, "scene_checkpoint")
     shape = cfg.get("shape_checkpoint")
     if shape:
         _need_file(shape, "shape_checkpoint")
-    overrides = {k: cfg[k] for k in ("heatmap_threshold", "min_distance") if cfg.get(k) is not None}
-    return Predictor.from_checkpoint(
-        scene, shape or None, str(cfg.get("device") or "cpu"),
-        resample=bool(cfg.get("resample", True)), max_peaks=int(cfg.get("max_peaks", 50)),
-        gs_threshold=float(cfg.get("gs_threshold", 0.5)), **overrides,
-    )  # fmt: skip
+    return Predictor.from_checkpoint(scene, shape or None, str(cfg.get("device") or "cpu"),
+                                     **settings)  # fmt: skip
+
+
+def _source(cfg: DictConfig) -> str:
+    return str(cfg.get("scene_checkpoint") or cfg.get("onnx_dir"))
 
 
 def predict_split(cfg: DictConfig, predictor: Predictor) -> dict[str, Any]:
@@ -167,14 +175,14 @@ def predict_split(cfg: DictConfig, predictor: Predictor) -> dict[str, Any]:
                 "predicted %d / %d frames (%.1f s)", i + 1, len(root), time.perf_counter() - t0
             )
     path = PredictionSet.from_frames(
-        frames, method="scenegrasp", scene_checkpoint=str(cfg.scene_checkpoint),
+        frames, method="scenegrasp", scene_checkpoint=_source(cfg),
         root=str(cfg.root), split=str(cfg.split),
     ).save(out_dir / "predictions.npz")  # fmt: skip
     seconds = time.perf_counter() - t0
     summary = {"root": str(cfg.root), "split": str(cfg.split), "frames": len(root),
                "num_objects": n_objects, "seconds": seconds,
                "frames_per_s": len(root) / seconds if seconds > 0 else None,
-               "scene_checkpoint": str(cfg.scene_checkpoint), "files": [path.name]}  # fmt: skip
+               "scene_checkpoint": _source(cfg), "files": [path.name]}  # fmt: skip
     write_json_atomic(out_dir / "predictions.json", summary)
     log.info("%d frames, %d objects -> %s (score it: scenegrasp eval predictions=%s root=%s "
              "split=%s)", len(root), n_objects, path, path, cfg.root, cfg.split)  # fmt: skip
@@ -192,9 +200,9 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     top = int(cfg.get("top_grasps", 5))
     frame = to_frame_prediction(frame_id, objects)
-    PredictionSet.from_frames(
-        [frame], method="scenegrasp", scene_checkpoint=str(cfg.scene_checkpoint)
-    ).save(out_dir / "predictions.npz")
+    PredictionSet.from_frames([frame], method="scenegrasp", scene_checkpoint=_source(cfg)).save(
+        out_dir / "predictions.npz"
+    )
     write_png(out_dir / "overlay.png", draw_overlay(rgb, K, objects, top_grasps=top))
     files = ["predictions.json", "predictions.npz", "overlay.png"]
     if cfg.get("glb", True):
@@ -208,7 +216,7 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
         "image_size": [int(rgb.shape[0]), int(rgb.shape[1])],
         "intrinsics": _floats(K),
         "resampled_to_training_camera": predictor.train_camera is not None and predictor.resample,
-        "scene_checkpoint": str(cfg.scene_checkpoint),
+        "scene_checkpoint": _source(cfg),
         "num_objects": len(objects),
         "objects": [object_summary(o, top) for o in objects],
         "files": files,

@@ -40,10 +40,11 @@ import json
 import logging
 import math
 import os
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -59,9 +60,13 @@ from scenegrasp.evaluation.predictions import (
     validate_objects,
 )
 from scenegrasp.models.scene_module import _checkpoint_net_config, _net_config, load_scene_weights
-from scenegrasp.models.scene_net.decode import ObjectPrediction, decode_scene
-from scenegrasp.models.scene_net.network import CELL_STRIDE, SIZE_DIVISOR, SceneGraspNet
-from scenegrasp.models.shape_grasp_ae import ShapeGraspAE
+from scenegrasp.models.scene_net.decode import ObjectPrediction, ShapeDecoder, decode_scene
+from scenegrasp.models.scene_net.network import (
+    CELL_STRIDE,
+    SIZE_DIVISOR,
+    SceneGraspNet,
+    SceneGraspNetConfig,
+)
 from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
     load_shapegrasp_checkpoint,
@@ -95,6 +100,23 @@ MIN_SIZE = 1e-6
 
 class InputError(ScenegraspError, ValueError):
     """An image, depth map, intrinsics or checkpoint the predictor cannot use."""
+
+
+class SceneNetwork(Protocol):
+    """What the predictor needs of the scene network: the torch
+    :class:`~scenegrasp.models.scene_net.network.SceneGraspNet` or its onnxruntime session
+    (:class:`~scenegrasp.inference.onnx_backend.OnnxSceneNet`)."""
+
+    config: SceneGraspNetConfig
+
+    def __call__(self, rgb: Tensor, depth: Tensor) -> Mapping[str, Tensor]: ...
+
+
+class ShapeModel(ShapeDecoder, Protocol):
+    """The stage-1 decoder as the predictor uses it (``decode`` and ``config.embedding_dim``)."""
+
+    @property
+    def config(self) -> Any: ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -181,6 +203,12 @@ class TrainingCamera:
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         return cls(check_intrinsics(K), int(value["height"]), int(value["width"]))
 
+    def to_mapping(self) -> dict[str, float | int]:
+        """The inverse of :meth:`from_mapping`."""
+        K = self.K
+        return {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]),
+                "cy": float(K[1, 2]), "width": self.width, "height": self.height}  # fmt: skip
+
 
 def _find_intrinsics(value: Any) -> Mapping[str, Any] | None:
     """The first ``intrinsics`` mapping with fx, fy, cx, cy, width, height in a nested config."""
@@ -197,9 +225,16 @@ def _find_intrinsics(value: Any) -> Mapping[str, Any] | None:
 
 
 def training_camera_from_checkpoint(ckpt: Mapping[str, Any]) -> TrainingCamera | None:
-    """The training camera from the scene root's ``manifest.json`` named by the checkpoint's
-    run config (``data.root``), or ``None`` when either is not there."""
+    """The training camera saved in the checkpoint (``train_camera``: the first training
+    batch's), else the one in the scene root's ``manifest.json`` named by the checkpoint's run
+    config (``data.root``; checkpoints of older versions), else ``None``."""
     entry = ckpt.get(CHECKPOINT_KEY)
+    saved = entry.get("train_camera") if isinstance(entry, Mapping) else None
+    if isinstance(saved, Mapping):
+        try:
+            return TrainingCamera.from_mapping(saved)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"the checkpoint's train_camera is unusable: {exc}") from exc
     run = entry.get("run_config") if isinstance(entry, Mapping) else None
     data = run.get("data") if isinstance(run, Mapping) else None
     root = data.get("root") if isinstance(data, Mapping) else None
@@ -360,20 +395,24 @@ class Predictor:
     """Stage-2 network + stage-1 decoder; see the module docstring for the camera rule.
 
     Args:
-        net: the scene network (put in eval mode); ``autoencoder``: the stage-1 AE (its
-            ``decode``); their embedding sizes must agree.
+        net: the scene network (a torch module is put in eval mode on ``device``; or its
+            onnxruntime session, :meth:`from_onnx`); ``autoencoder``: the stage-1 AE (its
+            ``decode``), torch or onnxruntime; their embedding sizes must agree.
         train_camera: the training camera, or ``None`` (padding only).
         resample: resample into the training camera when it is known.
         heatmap_threshold, min_distance, max_peaks, class_window: peak finding
             (:func:`~scenegrasp.models.scene_net.decode.find_peaks`, ``window_class``).
         gs_threshold: keep grasps with success above this.
         device: where the networks run.
+        channels_last: run a torch network in channels-last memory format (usually faster
+            for convolutions on CPU; ``scenegrasp bench predict channels_last=...`` measures
+            it); ignored for onnxruntime.
     """
 
     def __init__(
         self,
-        net: SceneGraspNet,
-        autoencoder: ShapeGraspAE,
+        net: SceneNetwork,
+        autoencoder: ShapeModel,
         *,
         train_camera: TrainingCamera | None = None,
         resample: bool = True,
@@ -383,6 +422,7 @@ class Predictor:
         class_window: int = 2,
         gs_threshold: float = 0.5,
         device: str | torch.device = "cpu",
+        channels_last: bool = True,
     ) -> None:
         e_net, e_ae = int(net.config.embedding_dim), int(autoencoder.config.embedding_dim)
         if e_net != e_ae:
@@ -391,8 +431,15 @@ class Predictor:
                 f"{e_ae}-d ones: use the stage-1 checkpoint the stage-2 targets were made with"
             )
         self.device = torch.device(device)
-        self.net = net.to(self.device).eval()
-        self.autoencoder = autoencoder.to(self.device).eval()
+        self.channels_last = bool(channels_last) and isinstance(net, torch.nn.Module)
+        if isinstance(net, torch.nn.Module):
+            net = net.to(self.device).eval()
+            if self.channels_last:
+                net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        if isinstance(autoencoder, torch.nn.Module):
+            autoencoder = autoencoder.to(self.device).eval()
+        self.net = net
+        self.autoencoder = autoencoder
         self.train_camera = train_camera
         self.resample = bool(resample)
         self.heatmap_threshold = float(heatmap_threshold)
@@ -439,6 +486,40 @@ class Predictor:
         camera = train_camera if train_camera is not None else training_camera_from_checkpoint(ckpt)
         return cls(net, autoencoder, train_camera=camera, device=device, **{**defaults, **kwargs})
 
+    @classmethod
+    def from_onnx(
+        cls,
+        directory: str | os.PathLike[str],
+        *,
+        threads: int | None = None,
+        train_camera: TrainingCamera | None = None,
+        **kwargs: Any,
+    ) -> Predictor:
+        """The predictor on onnxruntime from a ``scenegrasp export`` folder (its
+        ``export.json``: network config, training camera and peak-finding settings of the
+        exported predictor; ``kwargs`` override the settings). ``threads``: onnxruntime
+        intra-op threads (``None``: one per core)."""
+        from scenegrasp.inference.onnx_backend import load_onnx_networks
+
+        net, decoder, manifest = load_onnx_networks(directory, threads)
+        saved = manifest.get("train_camera")
+        camera = train_camera
+        if camera is None and isinstance(saved, Mapping):
+            camera = TrainingCamera.from_mapping(saved)
+        settings = {**dict(manifest.get("decode") or {}), **kwargs}
+        return cls(net, decoder, train_camera=camera, **settings)
+
+    def decode_settings(self) -> dict[str, Any]:
+        """The peak-finding and grasp settings (keyword arguments of this class)."""
+        return {
+            "resample": self.resample,
+            "heatmap_threshold": self.heatmap_threshold,
+            "min_distance": self.min_distance,
+            "max_peaks": self.max_peaks,
+            "class_window": self.class_window,
+            "gs_threshold": self.gs_threshold,
+        }
+
     # ---------------------------------------------------------------------------------------
     def prepare(
         self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray | Sequence[Sequence[float]]
@@ -483,22 +564,34 @@ class Predictor:
         rgb = torch.from_numpy(np.ascontiguousarray(prepared.rgb)).permute(2, 0, 1)[None]
         depth = torch.from_numpy(np.ascontiguousarray(prepared.depth))[None, None]
         h, w = prepared.depth.shape
+        rgb = _pad_to(rgb.to(self.device), SIZE_DIVISOR)
+        depth = _pad_to(depth.to(self.device), SIZE_DIVISOR)
+        if self.channels_last:
+            rgb = rgb.contiguous(memory_format=torch.channels_last)
+            depth = depth.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
-            outputs = self.net(
-                _pad_to(rgb.to(self.device), SIZE_DIVISOR),
-                _pad_to(depth.to(self.device), SIZE_DIVISOR),
-            )
+            outputs = self.net(rgb, depth)
         return _crop_outputs(outputs, h, w)
 
     def predict(
-        self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray | Sequence[Sequence[float]]
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        K: np.ndarray | Sequence[Sequence[float]],
+        timings: dict[str, float] | None = None,
     ) -> list[InferenceObject]:
         """(H, W, 3) RGB, (H, W) depth, (3, 3) K -> the objects, best score first.
 
-        One network pass and one batched decoder pass; see the module docstring.
+        One network pass and one batched decoder pass; see the module docstring. ``timings``,
+        when given, receives the seconds of each stage: ``prepare`` (checks, resampling),
+        ``network``, ``peaks`` (peak finding and reading the cells), ``decode`` (the stage-1
+        decoder), ``transforms`` (camera-frame points and grasp poses, to numpy).
         """
+        lap = _stage_clock(timings)
         prepared = self.prepare(rgb, depth, K)
+        lap("prepare")
         outputs = self.network_outputs(prepared)
+        lap("network")
         with torch.inference_mode():
             decoded = decode_scene(
                 outputs,
@@ -509,6 +602,22 @@ class Predictor:
                 max_peaks=self.max_peaks,
                 gs_threshold=self.gs_threshold,
                 class_window=self.class_window,
+                lap=lap,
             )[0]
         objects = [_to_numpy(o, prepared.to_original) for o in decoded]
+        if objects:
+            lap("transforms")
         return sorted(objects, key=lambda o: -o.score)
+
+
+def _stage_clock(timings: dict[str, float] | None) -> Callable[[str], None]:
+    """``lap(stage)`` adds the seconds since the previous lap to ``timings[stage]``."""
+    last = [time.perf_counter()]
+
+    def lap(stage: str) -> None:
+        now = time.perf_counter()
+        if timings is not None:
+            timings[stage] = timings.get(stage, 0.0) + now - last[0]
+        last[0] = now
+
+    return lap

@@ -237,6 +237,9 @@ class SceneGraspModule(pl.LightningModule):
         self.test_pose = PoseMAP() if val_pose_map else None
         #: the run's resolved config (plain dict), saved into checkpoints; set by the train task
         self.run_config: dict[str, Any] | None = None
+        #: the camera of the first training batch ``{fx, fy, cx, cy, width, height}``, saved
+        #: into checkpoints so the predictor can resample other cameras into it
+        self.train_camera: dict[str, float] | None = None
 
     # ---------------------------------------------------------------------------------------
     def forward(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
@@ -248,6 +251,8 @@ class SceneGraspModule(pl.LightningModule):
         return outputs, scene_loss(outputs, batch, self.loss_config, self.model_config.rotation)
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        if self.train_camera is None:
+            self.train_camera = camera_of_batch(batch)
         _, terms = self._loss(batch)
         n = int(batch["rgb"].shape[0])
         self.log("train/loss", _scalar(terms["loss"]), prog_bar=True, on_step=True,
@@ -329,7 +334,26 @@ class SceneGraspModule(pl.LightningModule):
             "kind": "scenegrasp_net",
             "model_config": _plain(self.model_config),
             "run_config": self.run_config,
+            "train_camera": self.train_camera,
         }
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        entry = checkpoint.get(CHECKPOINT_KEY)
+        camera = entry.get("train_camera") if isinstance(entry, Mapping) else None
+        if isinstance(camera, Mapping):
+            self.train_camera = {k: float(v) for k, v in camera.items()}
+
+
+def camera_of_batch(batch: Mapping[str, Any]) -> dict[str, float] | None:
+    """``{fx, fy, cx, cy, width, height}`` of a batch's first frame (``intrinsics`` (B, 3, 3)
+    and ``rgb`` (B, 3, H, W)), or ``None`` when the batch has no intrinsics."""
+    K = batch.get("intrinsics")
+    if not isinstance(K, Tensor) or K.ndim != 3:
+        return None
+    k = K[0].detach().double().cpu()
+    height, width = (int(x) for x in batch["rgb"].shape[-2:])
+    return {"fx": float(k[0, 0]), "fy": float(k[1, 1]), "cx": float(k[0, 2]),
+            "cy": float(k[1, 2]), "width": float(width), "height": float(height)}  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------

@@ -14,13 +14,21 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from scenegrasp import cli
 from scenegrasp.config import compose_config
 from scenegrasp.evaluation.predictions import PredictionSet
 from scenegrasp.inference.overlay import build_scene, draw_overlay
 from scenegrasp.inference.predict_task import run_predict
-from scenegrasp.inference.predictor import InputError, Predictor, TrainingCamera, prepare_depth
+from scenegrasp.inference.predictor import (
+    InputError,
+    Predictor,
+    TrainingCamera,
+    prepare_depth,
+    training_camera_from_checkpoint,
+)
+from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
 from scenegrasp.nocs.io import read_frame
 from scenegrasp.training.train import train_shapegrasp
 from scenegrasp.training.train_scene import train_scenegrasp
@@ -230,6 +238,18 @@ def test_predict_command_names_missing_inputs(checkpoints, tmp_path):
     with pytest.raises(InputError, match="intrinsics"):
         run_predict(_predict_cfg(tmp_path, scene, "intrinsics=[1,2,3]",
                                  f"frame={checkpoints['frame']}"))  # fmt: skip
+
+
+def test_checkpoint_carries_the_training_camera(checkpoints, frame):
+    ckpt = torch.load(checkpoints["scene"], map_location="cpu", weights_only=True)
+    saved = ckpt[CHECKPOINT_KEY]["train_camera"]
+    assert (saved["height"], saved["width"]) == frame.depth.shape
+    # the run config's data root is not needed: the camera comes from the checkpoint
+    ckpt[CHECKPOINT_KEY]["run_config"]["data"]["root"] = "/nonexistent/root"
+    camera = training_camera_from_checkpoint(ckpt)
+    assert camera is not None and np.allclose(camera.K, frame.intrinsics)
+    del ckpt[CHECKPOINT_KEY]["train_camera"]
+    assert training_camera_from_checkpoint(ckpt) is None
 
 
 def test_training_camera_from_mapping():

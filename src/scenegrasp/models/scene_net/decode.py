@@ -55,6 +55,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import torch
 from torch import Tensor
@@ -64,11 +65,12 @@ from scenegrasp.geometry.grasp_torch import grasp_pose
 from scenegrasp.gripper import PandaGripper
 from scenegrasp.models.scene_net.heads import split_pose
 from scenegrasp.models.scene_net.rotation import rotation_channels
-from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspOutput
+from scenegrasp.models.shape_grasp_ae import ShapeGraspOutput
 
 __all__ = [
     "Detections",
     "ObjectPrediction",
+    "ShapeDecoder",
     "decode_batch",
     "decode_scene",
     "find_peaks",
@@ -76,6 +78,16 @@ __all__ = [
     "to_camera",
     "window_class",
 ]
+
+
+class ShapeDecoder(Protocol):
+    """What :func:`decode_scene` needs of the stage-1 model: the torch
+    :class:`~scenegrasp.models.shape_grasp_ae.ShapeGraspAE` or its onnxruntime session."""
+
+    def decode(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
+        """(K, E) embeddings, (K,) metric scales -> K decoded objects."""
+        ...
+
 
 CELL_STRIDE = 8
 #: Raster indices above this are not exact in float32: the tie-break pool switches to float64.
@@ -381,7 +393,7 @@ def _rotate(rotation: Tensor, vectors: Tensor) -> Tensor:
 
 def decode_scene(
     outputs: Mapping[str, Tensor],
-    autoencoder: ShapeGraspAE,
+    autoencoder: ShapeDecoder,
     representation: str = "9d",
     threshold: float = 0.5,
     min_distance: int = 10,
@@ -390,20 +402,29 @@ def decode_scene(
     stride: int = CELL_STRIDE,
     class_window: int = 2,
     onnx_safe: bool = False,
+    lap: Callable[[str], None] | None = None,
 ) -> list[list[ObjectPrediction]]:
     """Network maps -> the objects of every image, with ONE decoder pass for all of them.
 
-    The detections of all B images are concatenated, decoded by ``autoencoder.decode`` in one
-    batch (under ``torch.no_grad`` only if the caller uses it), and split back per image.
+    The detections of all B images are concatenated, decoded by ``autoencoder.decode`` (any
+    object with that method: the torch AE or its ONNX session) in one batch (under
+    ``torch.no_grad`` only if the caller uses it), and split back per image. ``lap(stage)``,
+    when given, is called after each stage ("peaks", "decode", "transforms"): a stage timer.
     """
     per_image = decode_batch(
         outputs, representation, threshold, min_distance, max_peaks, stride, class_window, onnx_safe
     )
     everything = Detections.cat(per_image)
+    if lap is not None:
+        lap("peaks")
     if len(everything) == 0:
         return [[] for _ in per_image]
     decoded = autoencoder.decode(everything.embedding, everything.scale)
+    if lap is not None:
+        lap("decode")
     objects = to_camera(everything, decoded, gs_threshold)
+    if lap is not None:
+        lap("transforms")
     result, start = [], 0
     for dets in per_image:
         result.append(objects[start : start + len(dets)])

@@ -1,0 +1,155 @@
+"""The predictor's two networks on onnxruntime (graphs from :mod:`.onnx_export`).
+
+:class:`OnnxSceneNet` and :class:`OnnxShapeDecoder` stand in for the torch
+:class:`~scenegrasp.models.scene_net.network.SceneGraspNet` and
+:class:`~scenegrasp.models.shape_grasp_ae.ShapeGraspAE` inside
+:class:`~scenegrasp.inference.predictor.Predictor`: the same call signatures, torch tensors in
+and out (CPU), so peak finding, decoding and the camera handling are the same code for both
+backends. :func:`read_manifest` checks an export folder before anything is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from scenegrasp.config import ScenegraspError
+from scenegrasp.inference.onnx_export import (
+    DECODER_OUTPUTS,
+    EXPORT_FORMAT_VERSION,
+    MANIFEST_FILE,
+    NET_OUTPUTS,
+)
+from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
+from scenegrasp.models.scene_net.network import SceneGraspNetConfig, check_scene_inputs
+
+__all__ = ["DecoderInfo", "OnnxSceneNet", "OnnxShapeDecoder", "open_session", "read_manifest"]
+
+
+class OnnxExportError(ScenegraspError, ValueError):
+    """An export folder that cannot be used (missing files, another format version)."""
+
+
+def open_session(path: str | os.PathLike[str], threads: int | None = None) -> Any:
+    """An onnxruntime CPU ``InferenceSession`` on ``path`` (``threads``: intra-op threads;
+    ``None``: onnxruntime's default, one per core)."""
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise OnnxExportError(
+            "onnxruntime is not installed: pip install -e '.[onnx]' (or onnxruntime)"
+        ) from exc
+    if not Path(path).is_file():
+        raise OnnxExportError(f"ONNX graph not found: {path}")
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if threads is not None:
+        options.intra_op_num_threads = int(threads)
+        options.inter_op_num_threads = 1
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    """The folder's ``export.json``, checked (format version, the two graph files)."""
+    folder = Path(directory)
+    path = folder / MANIFEST_FILE
+    if not path.is_file():
+        raise OnnxExportError(
+            f"{path} not found: not a finished export folder (make one with `scenegrasp export "
+            "scene_checkpoint=<stage-2 ckpt> out_dir=<folder>`)"
+        )
+    try:
+        manifest = json.loads(path.read_text())
+    except ValueError as exc:
+        raise OnnxExportError(f"{path} is not valid JSON: {exc}") from exc
+    version = manifest.get("format_version")
+    if version != EXPORT_FORMAT_VERSION:
+        raise OnnxExportError(
+            f"{path} has format_version {version!r}; this version reads {EXPORT_FORMAT_VERSION}"
+        )
+    for key in ("scene_net", "shape_decoder"):
+        if not (folder / str(manifest.get(key))).is_file():
+            raise OnnxExportError(f"{folder / str(manifest.get(key))} ({key}) not found")
+    return dict(manifest)
+
+
+class OnnxSceneNet:
+    """The scene network on onnxruntime: ``net(rgb, depth) -> {heatmap, segmentation,
+    embedding, pose}`` like :meth:`SceneGraspNet.forward` (without the training-only maps).
+
+    Args:
+        path: ``scene_net.onnx``; ``config``: the network config it was exported from.
+        threads: intra-op threads (``None``: onnxruntime's default).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], config: SceneGraspNetConfig,
+                 threads: int | None = None) -> None:  # fmt: skip
+        self.config = config
+        self.session = open_session(path, threads)
+
+    def __call__(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
+        """(B, 3, H, W) RGB [0, 1], (B, 1, H, W) depth m; H, W multiples of 32."""
+        check_scene_inputs(rgb, depth, values=self.config.check_inputs)
+        feeds = {
+            "rgb": np.ascontiguousarray(rgb.detach().cpu().float().numpy()),
+            "depth": np.ascontiguousarray(depth.detach().cpu().float().numpy()),
+        }
+        outputs = self.session.run(list(NET_OUTPUTS), feeds)
+        return {k: torch.from_numpy(v) for k, v in zip(NET_OUTPUTS, outputs, strict=True)}
+
+
+@dataclass(frozen=True)
+class DecoderInfo:
+    """What the predictor reads of the decoder besides ``decode``."""
+
+    embedding_dim: int
+    max_width: float
+
+
+class OnnxShapeDecoder:
+    """The stage-1 decoder on onnxruntime: ``decode(embedding (K, E), scale (K,))`` ->
+    :class:`~scenegrasp.models.components.shape_grasp_decoder.ShapeGraspOutput`."""
+
+    def __init__(self, path: str | os.PathLike[str], info: DecoderInfo,
+                 threads: int | None = None) -> None:  # fmt: skip
+        self.config = info
+        self.session = open_session(path, threads)
+
+    def decode(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
+        e = self.config.embedding_dim
+        if embedding.ndim != 2 or embedding.shape[1] != e or scale.shape != embedding.shape[:1]:
+            raise ValueError(
+                f"embedding must be (K, {e}) and scale (K,), got {tuple(embedding.shape)} and "
+                f"{tuple(scale.shape)}"
+            )
+        feeds = {
+            "embedding": np.ascontiguousarray(embedding.detach().cpu().float().numpy()),
+            "scale": np.ascontiguousarray(scale.detach().cpu().float().numpy()),
+        }
+        out = dict(zip(DECODER_OUTPUTS, self.session.run(list(DECODER_OUTPUTS), feeds),
+                       strict=True))  # fmt: skip
+        return ShapeGraspOutput(**{k: torch.from_numpy(v) for k, v in out.items()},
+                                max_width=self.config.max_width)  # fmt: skip
+
+
+def load_onnx_networks(directory: str | os.PathLike[str], threads: int | None = None
+                       ) -> tuple[OnnxSceneNet, OnnxShapeDecoder, Mapping[str, Any]]:  # fmt: skip
+    """The two sessions of an export folder and its manifest."""
+    from scenegrasp.config import dataclass_from_config
+
+    folder = Path(directory)
+    manifest = read_manifest(folder)
+    config = dataclass_from_config(SceneGraspNetConfig, manifest["net_config"], "net_config")
+    decoder = manifest["decoder"]
+    info = DecoderInfo(int(decoder["embedding_dim"]), float(decoder["max_width"]))
+    net = OnnxSceneNet(folder / manifest["scene_net"], config, threads)
+    shape = OnnxShapeDecoder(folder / manifest["shape_decoder"], info, threads)
+    return net, shape, manifest
