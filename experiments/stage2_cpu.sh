@@ -21,6 +21,6 @@ echo "training wall clock (this invocation): $(( $(date +%s) - start )) s" | tee
 best=$(python -c "import json; print(json.load(open('$run/metrics.json'))['best_checkpoint'])")
 scenegrasp predict scene_checkpoint="$run/$best" root=$root split=test out_dir="$run/predict_test"
 scenegrasp eval predictions="$run/predict_test/predictions.npz" root=$root split=test \
-  method_name="ours (stage2_cpu)" physics.enabled=true out_dir="$out/eval"
+  "method_name='ours (stage2_cpu)'" physics.enabled=true out_dir="$out/eval"
 cp "$run/metrics.json" "$run/config.yaml" "$out/"
 echo "total wall clock (this invocation): $(( $(date +%s) - start )) s" | tee -a "$out/wall_clock.txt"

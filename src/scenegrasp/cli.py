@@ -100,6 +100,8 @@ COMMANDS: tuple[Command, ...] = (
             "train the stage-2 scene network (SceneGrasp-Net)"),
     Command("predict", None, "predict", "scenegrasp.inference.predict_task:run_predict",
             "the trained model on one RGB-D image: poses, shapes, grasps, overlay, 3D scene"),
+    Command("pipeline", None, "pipeline", "scenegrasp.pipeline:run_pipeline",
+            "the whole pipeline on the default data: data, both stages, tables, a prediction"),
     Command("export", None, "export", "scenegrasp.inference.export_task:run_export",
             "the trained predictor as ONNX graphs (checked against torch) for onnxruntime"),
     Command("bench", "predict", "bench_predict", "scenegrasp.inference.bench_predict:run_bench_predict",

@@ -1,0 +1,31 @@
+# @package _global_
+# Stage 1 of `scenegrasp pipeline`: the paper's auto-encoder with N = 512 decoded points on the
+# demo object set (72 training items), about 4 min on 2 CPU cores.
+data:
+  root: ${paths.data_dir}/generated/objects/demo
+  batch_size: 16
+  num_workers: 0
+  n_points: 512
+
+model:
+  model_config:
+    n_points: 512
+  optimizer:
+    lr: 1.0e-3
+  scheduler:
+    step_size: 150           # steps
+    gamma: 0.5
+  scheduler_interval: step
+
+loss:
+  top_k: 128
+
+trainer:
+  accelerator: cpu
+  max_epochs: 60
+  max_time: "00:00:05:00"
+  log_every_n_steps: 5
+
+callbacks:
+  progress_bar:
+    refresh_rate: 0

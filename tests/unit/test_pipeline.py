@@ -1,0 +1,116 @@
+"""``scenegrasp pipeline``: the step plan, skipping and failures (fast, with a fake runner), and
+the whole pipeline on tiny data as child processes (slow)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import pytest
+
+from scenegrasp import pipeline
+from scenegrasp.config import ConfigError, compose_config
+from scenegrasp.pipeline import PipelineError, plan_steps, run_pipeline
+
+pytestmark = pytest.mark.usefixtures("clean_run_env")
+
+
+def _cfg(tmp_path: Path, *overrides: str):
+    return compose_config("pipeline", [f"out_dir={tmp_path / 'out'}", *overrides],
+                          output_dir=tmp_path / "run")  # fmt: skip
+
+
+def _extra(step: str, *overrides: str) -> str:
+    """The Hydra override ``extra.<step>=['a=1', ...]`` (elements with ``=`` need quotes)."""
+    return f"extra.{step}=[" + ",".join(f"'{o}'" for o in overrides) + "]"
+
+
+def _fake_training(run_dir: Path) -> None:
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / "best.ckpt").write_bytes(b"")
+    (run_dir / "metrics.json").write_text(json.dumps({"best_checkpoint": "checkpoints/best.ckpt"}))
+
+
+def test_plan_orders_the_steps_and_wires_outputs(tmp_path):
+    cfg = _cfg(tmp_path, "extra.stage2=['trainer.max_epochs=3']", "skip=[objects]")
+    steps = plan_steps(cfg)
+    assert [s.name for s in steps] == ["scenes", "stage1", "embed", "stage2", "predict", "eval",
+                                       "frame", "onnx"]  # fmt: skip
+    out = tmp_path / "out"
+    _fake_training(out / "stage1")
+    _fake_training(out / "stage2")
+    by_name = {s.name: s.make() for s in steps if s.name != "frame"}
+    assert f"checkpoint={out / 'stage1' / 'checkpoints' / 'best.ckpt'}" in by_name["embed"]
+    stage2 = by_name["stage2"]
+    assert stage2[:3] == ["train", "scenegrasp", "experiment=pipeline_stage2"]
+    assert stage2[-1] == "trainer.max_epochs=3"
+    assert f"data.embeddings_path={out / 'embeddings.npz'}" in stage2
+    assert f"scene_checkpoint={out / 'stage2' / 'checkpoints' / 'best.ckpt'}" in by_name["predict"]
+    assert f"predictions={out / 'predict_test' / 'predictions.npz'}" in by_name["eval"]
+
+
+def test_unknown_step_names_are_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="unknown steps"):
+        plan_steps(_cfg(tmp_path, "+extra.stage3=['a=1']"))
+    with pytest.raises(ConfigError, match="skip names unknown steps"):
+        plan_steps(_cfg(tmp_path, "skip=[stag1]"))
+
+
+def test_finished_steps_are_skipped_and_a_failure_names_its_step(tmp_path, monkeypatch):
+    cfg = _cfg(tmp_path, "skip=[objects,scenes]", "export_onnx=false")
+    out = tmp_path / "out"
+    ran: list[str] = []
+
+    def fake_run(step, args, log_dir):
+        ran.append(step.name)
+        if step.name == "stage1":
+            _fake_training(out / "stage1")
+        elif step.name == "predict":
+            raise PipelineError("step predict failed")
+        else:
+            step.done.parent.mkdir(parents=True, exist_ok=True)
+            step.done.write_text("{}")
+
+    monkeypatch.setattr(pipeline, "_run", fake_run)
+    _fake_training(out / "stage2")  # stage 2 finished in an earlier invocation
+    with pytest.raises(PipelineError, match="predict"):
+        run_pipeline(cfg)
+    assert ran == ["stage1", "embed", "predict"]
+    record = json.loads((out / "pipeline.json").read_text())
+    assert record["steps"]["stage2"]["skipped"] is True
+    assert set(record["steps"]) == {"stage1", "embed", "stage2"}
+
+
+def test_a_step_must_leave_its_output(tmp_path, monkeypatch):
+    monkeypatch.setattr(pipeline, "_run", lambda step, args, log_dir: None)
+    with pytest.raises(PipelineError, match=r"stage1 finished but .*metrics\.json"):
+        run_pipeline(_cfg(tmp_path, "skip=[objects,scenes]"))
+
+
+@pytest.mark.slow
+def test_the_whole_pipeline_on_tiny_data(tiny_object_set, tmp_path):
+    """Every step as a child process on the tiny object set (about 2 min on 2 cores)."""
+    cfg = _cfg(
+        tmp_path, "skip=[objects]", f"objects_root={tiny_object_set}", "scenes_preset=tiny",
+        f"scenes_root={tmp_path / 'scenes'}", "stage1_experiment=stage1_tiny",
+        "stage2_experiment=stage2_tiny",
+        _extra("scenes", "scenes.config.intrinsics.height=128", "scenes.config.intrinsics.cy=63.5",
+               "workers=0", "contact_sheet.enabled=false"),
+        _extra("stage1", "trainer=cpu", "scale_figure.enabled=false", "data.n_points=128",
+               "model.model_config.n_points=128", "trainer.max_epochs=1"),
+        _extra("stage2", "trainer=cpu", "trainer.max_epochs=1"),
+        _extra("frame", "heatmap_threshold=0.0"),
+    )  # fmt: skip
+    record = run_pipeline(cfg)
+    out = tmp_path / "out"
+    assert Path(record["scene_checkpoint"]).is_file() and Path(record["shape_checkpoint"]).is_file()
+    for path in ("eval/tables.md", "eval/metrics.json", "frame/scene.glb", "onnx/export.json",
+                 "predict_test/predictions.npz", "summary.md"):  # fmt: skip
+        assert (out / path).is_file(), path
+    overlay = cv2.imread(str(out / "frame" / "overlay.png"))
+    assert overlay is not None and overlay.shape[:2] == (128, 160)
+    assert "IoU50" in (out / "summary.md").read_text()
+    # a second run skips every finished step
+    again = run_pipeline(cfg)
+    assert all(info.get("skipped") for name, info in again["steps"].items() if name != "scenes")
