@@ -30,42 +30,11 @@ from scenegrasp.inference.predictor import (
 )
 from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
 from scenegrasp.nocs.io import read_frame
-from scenegrasp.training.train import train_shapegrasp
-from scenegrasp.training.train_scene import train_scenegrasp
 
 LOW = {"heatmap_threshold": 0.0, "min_distance": 4, "max_peaks": 6, "gs_threshold": 0.0}
 
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")
-
-
-@pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory, tiny_object_set, make_scene_root) -> dict:
-    tmp = tmp_path_factory.mktemp("predictor")
-    s1 = tmp / "stage1"
-    summary1 = train_shapegrasp(compose_config(
-        "train_shapegrasp",
-        ["experiment=stage1_tiny", "trainer=cpu", f"data.root={tiny_object_set}",
-         "scale_figure.enabled=false", "data.n_points=128", "model.model_config.n_points=128",
-         "trainer.max_epochs=1"],
-        output_dir=s1,
-    ))  # fmt: skip
-    shape_ckpt = s1 / summary1["best_checkpoint"]
-    root = make_scene_root("predictor_scenes", "scenes.config.intrinsics.height=128",
-                           "scenes.config.intrinsics.cy=63.5")  # fmt: skip
-    s2 = tmp / "stage2"
-    summary2 = train_scenegrasp(compose_config(
-        "train_scenegrasp",
-        ["experiment=stage2_tiny", "trainer=cpu", f"data.root={root}", "trainer.max_epochs=1",
-         "test=false", f"model.shape_checkpoint={shape_ckpt}"],
-        output_dir=s2,
-    ))  # fmt: skip
-    prefix = sorted(Path(root).glob("*/*/*_color.png"))[0]
-    return {
-        "scene": s2 / summary2["best_checkpoint"],
-        "shape": shape_ckpt,
-        "frame": Path(str(prefix)[: -len("_color.png")]),
-    }
 
 
 @pytest.fixture(scope="module")
