@@ -26,6 +26,8 @@ defaults:
   # experiment and debug presets (which may override this file's keys)
   - _self_
   - experiment: null
+  - experiment/ablation: null   # a delta over the experiment (conf/experiment/ablation/)
+  - hparams_search: null        # hparams_search=stage2_optuna
   - debug: null
 
 task_name: train_scenegrasp
@@ -37,6 +39,8 @@ ckpt_path: last
 init_from: null
 # test the best checkpoint after fitting (needs data.test_split)
 test: true
+# the logged metric a sweeper optimises (as in train_shapegrasp.yaml); null: none
+optimized_metric: null
 
 # scenegrasp.models.scene_module.SceneGraspModule; the network comes from scene_net.config and
 # the loss from the loss group (passed by the task)

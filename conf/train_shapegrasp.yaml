@@ -6,6 +6,9 @@
 #   scenegrasp train shapegrasp experiment=stage1_cpu logger=many    # the 1-hour CPU run
 #   scenegrasp train shapegrasp debug=fast_dev_run                   # one batch of each
 #   scenegrasp train shapegrasp trainer=gpu data.batch_size=128      # the paper's batch
+#   scenegrasp train shapegrasp experiment=stage1_cpu experiment/ablation=no_gate   # an ablation
+#   scenegrasp train shapegrasp -m hydra/launcher=parallel experiment=stage1_tiny seed=0,1
+#   scenegrasp train shapegrasp hparams_search=stage1_optuna experiment=stage1_cpu  # Optuna
 #
 # The run folder (outputs/train_shapegrasp/runs/<time>/) gets config.yaml, checkpoints/ (best by
 # val/chamfer and last.ckpt), csv/metrics.csv (train/*, val/*, test/*), metrics.json (test
@@ -28,6 +31,10 @@ defaults:
   - logger: csv
   - callbacks: default
   - experiment: null
+  # a delta over the experiment (conf/experiment/ablation/): experiment/ablation=no_scale_input
+  - experiment/ablation: null
+  # an Optuna search (conf/hparams_search/): hparams_search=stage1_optuna
+  - hparams_search: null
   - debug: null
 
 task_name: train_shapegrasp
@@ -39,6 +46,10 @@ seed: 0
 ckpt_path: last
 # test the best checkpoint after fitting (metrics.json)
 test: true
+# the logged metric a sweeper optimises (hparams_search=stage1_optuna): float() of the task's
+# result, recorded in metrics.json; the monitor key (val/chamfer) gives its best score, a test/
+# key the tested checkpoint's value, any other key its last logged value. null: none
+optimized_metric: null
 
 # the paper's Fig. 4 for the first test object: decoded at n_scales scales spread over its
 # category's scale range (or at `scales`, metres), points green/red by predicted grasp success

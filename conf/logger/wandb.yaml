@@ -1,5 +1,8 @@
 # Weights & Biases, OFFLINE by default: the run is written to <run dir>/wandb/offline-run-*
 # and nothing goes over the network; upload it later with `wandb sync <run dir>/wandb/offline-run-*`.
+# Logged: the resolved config (as the run config and the file config.yaml), every metric, after
+# the test the scale figure (figures/scale_figure), the test table per category (tables/test)
+# and run/* summary keys. A task that raises finishes the run with exit code 1 (failed).
 # offline: null follows $WANDB_MODE (online / offline / disabled; offline when unset);
 # logger.wandb.offline=false logs live. A resumed run continues the same W&B run: the id is
 # derived from the run folder unless `id` is set.

@@ -98,6 +98,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("train", "scenegrasp", "train_scenegrasp",
             "scenegrasp.training.train_scene:train_scenegrasp",
             "train the stage-2 scene network (SceneGrasp-Net)"),
+    Command("retest", None, "retest", "scenegrasp.training.retest:run_retest",
+            "re-evaluate a finished training run from its saved config and a checkpoint"),
     Command("predict", None, "predict", "scenegrasp.inference.predict_task:run_predict",
             "the trained model on one RGB-D image: poses, shapes, grasps, overlay, 3D scene"),
     Command("pipeline", None, "pipeline", "scenegrasp.pipeline:run_pipeline",

@@ -255,8 +255,9 @@ class SceneGraspModule(pl.LightningModule):
             self.train_camera = camera_of_batch(batch)
         _, terms = self._loss(batch)
         n = int(batch["rgb"].shape[0])
+        # averaged over DDP processes (one reduction per step): the logged loss is the run's
         self.log("train/loss", _scalar(terms["loss"]), prog_bar=True, on_step=True,
-                 on_epoch=False, batch_size=n)  # fmt: skip
+                 on_epoch=False, batch_size=n, sync_dist=True)  # fmt: skip
         self.log_dict({f"train/{k}": _scalar(v) for k, v in terms.items() if k != "loss"},
                       on_step=True, on_epoch=False, batch_size=n)  # fmt: skip
         return terms["loss"]

@@ -5,7 +5,8 @@
 
 * ``training_step``: :func:`~scenegrasp.losses.shape_grasp.shape_grasp_loss`, every term logged
   per step as ``train/<key>`` (``train/loss``, ``train/loss_shape``, ``train/loss_grasp``,
-  ``train/loss_gs``, ``train/loss_width``, ``train/loss_6dof``, ``train/gate_fraction``);
+  ``train/loss_gs``, ``train/loss_width``, ``train/loss_6dof``, ``train/gate_fraction``;
+  under DDP ``train/loss`` is the mean over the processes, the other terms rank 0's);
 * ``validation_step`` / ``test_step``: ``<split>/loss`` (epoch mean) and the stage-1 metrics
   (:class:`~scenegrasp.metrics.shape_grasp.ShapeGraspMetric`, DDP-synced by torchmetrics)
   logged at the epoch's end as ``<split>/<key>``, ``<split>/<key>/<category>`` per category;
@@ -236,8 +237,11 @@ class ShapeGraspModule(pl.LightningModule):
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
         _, losses = self._loss(batch)
         n = self._batch_size(batch)
+        # train/loss is averaged over the processes (one all-reduce of a scalar per step): under
+        # DDP it is the loss of the global batch, as with one process; the other terms are
+        # rank 0's share of the batch.
         self.log("train/loss", _scalar(losses["loss"]), prog_bar=True, on_step=True,
-                 on_epoch=False, batch_size=n)  # fmt: skip
+                 on_epoch=False, batch_size=n, sync_dist=True)  # fmt: skip
         self.log_dict(
             {f"train/{k}": _scalar(v) for k, v in losses.items() if k != "loss"},
             on_step=True,

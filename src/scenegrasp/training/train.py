@@ -23,12 +23,27 @@ Resuming a killed (or finished) run: run the same command again with the old run
 ``ckpt_path: last`` (the default) resumes from ``<run dir>/checkpoints/last.ckpt`` when it exists
 and starts afresh otherwise; ``ckpt_path=null`` always starts afresh (into a new run folder,
 please: the old checkpoints would be mixed in); ``ckpt_path=<file>`` resumes from that file.
-Give the same overrides as the first time (a larger ``trainer.max_epochs`` trains on): a
-checkpoint whose model config differs from the config's is refused with the differing fields
-named, other differences from the checkpointed run's config are logged as warnings. The
-CSV logger keeps the rows logged before the checkpoint and drops those after it, TensorBoard
-purges its events after it and W&B continues the same run (its id is derived from the run
-folder), so the logs read as one uninterrupted run.
+A sweep job resumes the same way in its sweep folder (``hydra.sweep.dir=<sweep folder>``),
+and so does a SLURM job that submitit requeued after a preemption or time-out
+(``hydra/launcher=slurm``: the same job number, so the same folder; see
+``conf/hydra/launcher/slurm.yaml``). Give the same overrides as the first time (a larger
+``trainer.max_epochs`` trains on): a checkpoint whose model config differs from the config's
+is refused with the differing fields named, other differences from the checkpointed run's
+config are logged as warnings. The CSV logger keeps the rows logged before the checkpoint and
+drops those after it, TensorBoard purges its events after it and W&B continues the same run
+(its id is derived from the run folder), so the logs read as one uninterrupted run.
+
+Sweeps: ``optimized_metric=<key>`` (e.g. ``val/chamfer``, ``test/gs_ap``) names the number a
+sweeper optimises. The task's result (:class:`RunSummary`, a dict) then converts to that number
+with ``float()``, which is what Hydra's Optuna sweeper does with a job's return value: the best
+score when the key is the checkpoint callback's ``monitor``, else the test metric, else its last
+logged value. ``metrics.json`` records it under ``optimized_metric``.
+
+Trackers: the loggers get the resolved config as hyper-parameters before fitting and, after
+the test, the config file, the scale figure and the test table
+(:func:`~scenegrasp.training.tracking.log_run_outputs`). W&B is finished with exit code 1 when
+the task raises, so a crashed job is recorded as failed and does not leak its run into the next
+job of a sweep.
 """
 
 from __future__ import annotations
@@ -44,6 +59,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import ConfigError
+from scenegrasp.training.tracking import finish_wandb, log_run_outputs
 from scenegrasp.utils.io import (
     resolved_container,
     stable_hash,
@@ -212,14 +228,6 @@ def build_callbacks(node: Any) -> list[Any]:
     ]
 
 
-def _finish_wandb(loggers: list[Any]) -> None:
-    if any(type(lg).__name__ == "WandbLogger" for lg in loggers):
-        import wandb
-
-        if wandb.run is not None:
-            wandb.finish()
-
-
 # --------------------------------------------------------------------------------------------
 # The task
 # --------------------------------------------------------------------------------------------
@@ -243,13 +251,79 @@ def _relative(path: str | os.PathLike[str] | None, run_dir: Path) -> str | None:
         return str(p)
 
 
-def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
+class RunSummary(dict[str, Any]):
+    """A train task's result, ``metrics.json``'s content; ``float()`` of it is the optimised metric.
+
+    Hydra's Optuna sweeper takes ``float(return value)`` of every job: with ``optimized_metric``
+    set, that is ``self["optimized_metric"]["value"]`` (NaN when the value was not finite).
+    ``logged_keys`` (not an item: not in ``metrics.json``) lists the metric keys the run logged.
+    """
+
+    logged_keys: tuple[str, ...] = ()
+
+    def __float__(self) -> float:
+        opt = self.get("optimized_metric")
+        if not isinstance(opt, Mapping):
+            raise TypeError(
+                "this run has no optimized metric: set optimized_metric=<a logged key, e.g. "
+                "val/chamfer> for a sweeper that optimises the task's result"
+            )
+        value = opt.get("value")
+        return float("nan") if value is None else float(value)
+
+
+def optimized_metric(
+    name: str, test: Mapping[str, Any], fit_metrics: Mapping[str, Any],
+    monitor: str | None, best_score: Any,
+) -> dict[str, Any]:  # fmt: skip
+    """``{"name", "value", "source"}`` of the metric ``name`` a sweeper optimises.
+
+    ``source``: ``"best"`` (``name`` is the checkpoint monitor: its best score, the score of the
+    checkpoint that was tested), ``"test"`` (a test metric of that checkpoint), ``"last"`` (its
+    last value logged during fitting, e.g. ``train/loss``) or ``None`` (never logged).
+    """
+    if monitor and name == monitor and best_score is not None:
+        return {"name": name, "value": _json_value(best_score), "source": "best"}
+    if name in test:
+        return {"name": name, "value": _json_value(test[name]), "source": "test"}
+    if name in fit_metrics:
+        return {"name": name, "value": _json_value(fit_metrics[name]), "source": "last"}
+    return {"name": name, "value": None, "source": None}
+
+
+def check_optimized_metric(summary: RunSummary) -> None:
+    """Raise :class:`ConfigError` when the run's ``optimized_metric`` was never logged."""
+    opt = summary.get("optimized_metric")
+    if isinstance(opt, Mapping) and opt.get("source") is None:
+        keys = sorted(summary.logged_keys)
+        raise ConfigError(
+            f"optimized_metric={opt['name']!r} was not logged by this run; logged keys: "
+            f"{', '.join(keys[:40])}{' ...' if len(keys) > 40 else ''}"
+        )
+
+
+def build_shapegrasp(cfg: DictConfig) -> tuple[Any, Any]:
+    """The datamodule (``data``) and the :class:`ShapeGraspModule` (``model`` + ``loss``) of
+    ``cfg``; the module carries the resolved config (``run_config``) into its checkpoints."""
+    from hydra.utils import instantiate
+
+    datamodule = instantiate(cfg.data)
+    module = instantiate(
+        cfg.model, loss_config=OmegaConf.to_container(cfg.loss, resolve=True), _recursive_=False
+    )
+    module.run_config = resolved_container(cfg)
+    return datamodule, module
+
+
+def train_shapegrasp(cfg: DictConfig) -> RunSummary:
     """Fit the shape-grasp auto-encoder from ``cfg`` and test its best checkpoint.
 
     Returns:
         what ``metrics.json`` holds: ``test`` (``{"test/chamfer": ..., ...}``, ``None`` for a
         metric that is not finite), ``best_checkpoint`` / ``last_checkpoint`` (relative to the
-        run folder), ``best_score`` (of ``monitor``), ``global_step``, ``epochs``, ``run_dir``.
+        run folder), ``best_score`` (of ``monitor``), ``global_step``, ``epochs``, ``run_dir``,
+        ``optimized_metric`` (``None`` unless ``cfg.optimized_metric`` is set; then ``float()``
+        of the result is its value).
     """
     import lightning.pytorch as pl
     from hydra.utils import instantiate
@@ -267,11 +341,7 @@ def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
         )
     pl.seed_everything(int(cfg.seed), workers=True)
 
-    datamodule = instantiate(cfg.data)
-    module = instantiate(
-        cfg.model, loss_config=OmegaConf.to_container(cfg.loss, resolve=True), _recursive_=False
-    )
-    module.run_config = run_config
+    datamodule, module = build_shapegrasp(cfg)
 
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), _checkpoint_dir(cfg, run_dir))
     resume_step = check_resume(ckpt_path, module, run_config) if ckpt_path else None
@@ -279,6 +349,7 @@ def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
     loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
     callbacks = build_callbacks(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    exit_code = 1
     try:
         summary = fit_and_test(cfg, trainer, module, datamodule, run_config, run_dir, ckpt_path,
                                bool(cfg.get("test", True)))  # fmt: skip
@@ -287,26 +358,32 @@ def train_shapegrasp(cfg: DictConfig) -> dict[str, Any]:
         if trainer.is_global_zero:
             write_json_atomic(run_dir / "metrics.json", summary)
             fig_cfg = cfg.get("scale_figure") or {}
+            figures: list[Path] = []
             if fig_cfg.get("enabled", False):
                 if best and Path(best).is_file():  # what trainer.test used (not so in ddp_spawn)
                     from scenegrasp.models.shape_grasp_module import load_shapegrasp_weights
 
                     load_shapegrasp_weights(module.model, best)
-                _scale_figure(module, datamodule, run_dir / "scale_figure.png", fig_cfg, bool(test))
+                figures.append(run_dir / "scale_figure.png")
+                _scale_figure(module, datamodule, figures[-1], fig_cfg, bool(test))
+            log_run_outputs(trainer.loggers, run_dir, summary, figures)
+        check_optimized_metric(summary)
+        exit_code = 0
     finally:
-        _finish_wandb(loggers)
+        finish_wandb(loggers, exit_code)
     log.info("test metrics: %s", {k: v for k, v in test.items() if "/" not in k[5:]})
     return summary
 
 
 def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
                  run_config: Mapping[str, Any], run_dir: Path, ckpt_path: Path | None,
-                 test_enabled: bool) -> dict[str, Any]:  # fmt: skip
+                 test_enabled: bool) -> RunSummary:  # fmt: skip
     """Fit (resuming from ``ckpt_path``), test the best checkpoint, and the run summary.
 
     The summary (``metrics.json``'s content, written by the caller) holds the test metrics, the
     best and last checkpoints relative to ``run_dir``, the monitored key and best score, the
-    global step, the epochs done and what the run resumed from.
+    global step, the epochs done, what the run resumed from and the optimised metric
+    (``cfg.optimized_metric``, see :func:`optimized_metric`).
     """
     for logger in trainer.loggers:
         logger.log_hyperparams(run_config)
@@ -315,6 +392,7 @@ def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
             warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
 
+    fit_metrics = {k: _json_value(v) for k, v in trainer.callback_metrics.items()}
     fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
     best = fit["best"]
     test: dict[str, Any] = {}
@@ -323,18 +401,27 @@ def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
             log.warning("no best checkpoint (checkpointing off?): testing the final weights")
         results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
         test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
-    return {
-        "format_version": METRICS_FORMAT_VERSION,
-        "run_dir": str(run_dir),
-        "test": test,
-        "best_checkpoint": _relative(best, run_dir),
-        "last_checkpoint": _relative(fit["last"], run_dir),
-        "monitor": getattr(trainer.checkpoint_callback, "monitor", None),
-        "best_score": _json_value(fit["best_score"]),
-        "global_step": fit["global_step"],
-        "epochs": fit["epochs"],
-        "resumed_from": _relative(ckpt_path, run_dir),
-    }
+    monitor = getattr(trainer.checkpoint_callback, "monitor", None)
+    name = cfg.get("optimized_metric")
+    summary = RunSummary(
+        format_version=METRICS_FORMAT_VERSION,
+        run_dir=str(run_dir),
+        test=test,
+        best_checkpoint=_relative(best, run_dir),
+        last_checkpoint=_relative(fit["last"], run_dir),
+        monitor=monitor,
+        best_score=_json_value(fit["best_score"]),
+        global_step=fit["global_step"],
+        epochs=fit["epochs"],
+        resumed_from=_relative(ckpt_path, run_dir),
+        optimized_metric=(
+            optimized_metric(str(name), test, fit_metrics, monitor, fit["best_score"])
+            if name
+            else None
+        ),
+    )
+    summary.logged_keys = tuple(sorted(set(fit_metrics) | set(test)))
+    return summary
 
 
 def _fit_state(trainer: Any, last_ckpt: Path) -> dict[str, Any]:

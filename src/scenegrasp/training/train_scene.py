@@ -31,11 +31,13 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import ConfigError
+from scenegrasp.training.tracking import finish_wandb, log_run_outputs
 from scenegrasp.training.train import (
+    RunSummary,
     _checkpoint_dir,
-    _finish_wandb,
     build_callbacks,
     build_loggers,
+    check_optimized_metric,
     check_resume,
     fit_and_test,
     resolve_ckpt_path,
@@ -44,7 +46,7 @@ from scenegrasp.utils.io import resolved_container, write_json_atomic, write_res
 
 log = logging.getLogger(__name__)
 
-__all__ = ["train_scenegrasp"]
+__all__ = ["build_scenegrasp", "train_scenegrasp"]
 
 
 def _check_config(cfg: DictConfig) -> None:
@@ -74,7 +76,23 @@ def _init_weights(module: Any, path: Any) -> None:
     log.info("network weights initialised from %s", path)
 
 
-def train_scenegrasp(cfg: DictConfig) -> dict[str, Any]:
+def build_scenegrasp(cfg: DictConfig) -> tuple[Any, Any]:
+    """The :class:`SceneDataModule` (``data``) and the :class:`SceneGraspModule` (``model``, the
+    network of ``scene_net.config``, the ``loss``) of ``cfg``, carrying the resolved config."""
+    from hydra.utils import instantiate
+
+    datamodule = instantiate(cfg.data)
+    module = instantiate(
+        cfg.model,
+        net_config=OmegaConf.to_container(cfg.scene_net.config, resolve=True),
+        loss_config=OmegaConf.to_container(cfg.loss, resolve=True),
+        _recursive_=False,
+    )
+    module.run_config = resolved_container(cfg)
+    return datamodule, module
+
+
+def train_scenegrasp(cfg: DictConfig) -> RunSummary:
     """Fit SceneGrasp-Net from ``cfg`` and test its best checkpoint.
 
     Returns:
@@ -94,14 +112,7 @@ def train_scenegrasp(cfg: DictConfig) -> dict[str, Any]:
     _check_config(cfg)
     pl.seed_everything(int(cfg.seed), workers=True)
 
-    datamodule = instantiate(cfg.data)
-    module = instantiate(
-        cfg.model,
-        net_config=OmegaConf.to_container(cfg.scene_net.config, resolve=True),
-        loss_config=OmegaConf.to_container(cfg.loss, resolve=True),
-        _recursive_=False,
-    )
-    module.run_config = run_config
+    datamodule, module = build_scenegrasp(cfg)
 
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), _checkpoint_dir(cfg, run_dir))
     resume_step = None
@@ -114,6 +125,7 @@ def train_scenegrasp(cfg: DictConfig) -> dict[str, Any]:
     loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
     callbacks = build_callbacks(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    exit_code = 1
     try:
         test_enabled = bool(cfg.get("test", True) and cfg.data.get("test_split"))
         summary = fit_and_test(cfg, trainer, module, datamodule, run_config, run_dir, ckpt_path,
@@ -122,7 +134,10 @@ def train_scenegrasp(cfg: DictConfig) -> dict[str, Any]:
         test = summary["test"]
         if trainer.is_global_zero:
             write_json_atomic(run_dir / "metrics.json", summary)
+            log_run_outputs(trainer.loggers, run_dir, summary)
+        check_optimized_metric(summary)
+        exit_code = 0
     finally:
-        _finish_wandb(loggers)
+        finish_wandb(loggers, exit_code)
     log.info("test metrics: %s", test)
     return summary

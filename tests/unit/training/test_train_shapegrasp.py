@@ -184,6 +184,41 @@ def test_resumed_run_matches_an_uninterrupted_one(trained, object_root, tmp_path
     assert resumed == full  # the same steps and keys as the uninterrupted run
 
 
+def test_run_killed_mid_epoch_resumes_to_the_same_steps_and_logs(
+    trained, object_root, tmp_path, monkeypatch
+):
+    """SIGKILL at step 3 (epoch 2; last.ckpt is from step 2), then the same command again: the
+    run ends at the uninterrupted run's step with each (step, key) logged once. The kill leaves
+    no chance to flush: the rows up to the checkpoint must be on disk already (Lightning saves
+    the loggers after every log call; a version that buffers them would lose those rows)."""
+    import signal
+    import subprocess
+    import sys
+
+    monkeypatch.chdir(tmp_path)
+    run_dir = tmp_path / "run"
+    base = ["train", "shapegrasp", "experiment=stage1_tiny", "trainer=cpu",
+            f"data.root={object_root}", "scale_figure.enabled=false", f"hydra.run.dir={run_dir}"]  # fmt: skip
+    kill = ["+callbacks.kill._target_=scenegrasp.training.callbacks.FailAtStep",
+            "+callbacks.kill.step=3", "+callbacks.kill.mode=kill"]  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "scenegrasp.cli", *base, *kill], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+    assert not (run_dir / "metrics.json").exists()
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == TINY_STEPS_PER_EPOCH
+    on_disk = {int(r["step"]) for r in _csv_rows(run_dir) if r.get("train/loss")}
+    assert {0, 1} <= on_disk  # on disk before the kill, not lost with the process
+
+    assert cli.main(base) == 0
+    summary = json.loads((run_dir / "metrics.json").read_text())
+    assert summary["resumed_from"] == "checkpoints/last.ckpt"
+    assert summary["global_step"] == trained["summary"]["global_step"] == 2 * TINY_STEPS_PER_EPOCH
+    resumed, full = _logged(_csv_rows(run_dir)), _logged(_csv_rows(trained["run_dir"]))
+    assert not [k for k, n in resumed.items() if n > 1 and k[1] != "epoch"]
+    assert resumed == full
+
+
 def test_ckpt_path_resolution(tmp_path):
     assert resolve_ckpt_path(None, tmp_path) is None
     assert resolve_ckpt_path("last", tmp_path) is None  # nothing to resume: start afresh
@@ -244,10 +279,20 @@ def _options(group: str) -> list[str]:
     return sorted(p.stem for p in (REPO_CONF / group).glob("*.yaml"))
 
 
+def _stage1_ablations() -> list[str]:
+    """The ablations whose header declares stage 1 (``# Ablation (stage 1)``), and baseline."""
+    folder = REPO_CONF / "experiment" / "ablation"
+    return [n for n in _options("experiment/ablation")
+            if n == "baseline" or "# Ablation (stage 1)" in (folder / f"{n}.yaml").read_text()]  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "override",
     [f"{g}={o}" for g in ("experiment", "logger", "trainer", "debug", "callbacks")
-     for o in _options(g)],
+     for o in _options(g)]
+    + [f"experiment/ablation={o}" for o in _stage1_ablations()]
+    + [f"hparams_search={o}" for o in _options("hparams_search") if o.startswith("stage1")]
+    + [f"hydra/launcher={o}" for o in _options("hydra/launcher")],
 )  # fmt: skip
 def test_every_option_composes_into_valid_configs(tmp_path, override):
     cfg = compose_config("train_shapegrasp", [override], output_dir=tmp_path)

@@ -1,0 +1,373 @@
+"""Ablations of the paper's design choices, CPU-sized: one sweep per stage, one Markdown table.
+
+    python experiments/ablations.py                      # everything (about 4.7 h on 2 cores)
+    python experiments/ablations.py --stage 1            # stage 1 only (about 3.6 h)
+    python experiments/ablations.py --stage 2 --only baseline,rotation_6d
+    python experiments/ablations.py --dry-run            # print the commands, run nothing
+    python experiments/ablations.py --table-only --runs-dir outputs/ablations/<stamp>
+    python experiments/ablations.py --tiny --objects-root <tiny set> --scenes-root <tiny scenes>
+
+Every ablation is a config delta in ``conf/experiment/ablation/`` on top of a base experiment;
+each stage is ONE Hydra sweep over ``experiment/ablation=<names>`` (``scenegrasp train <stage>
+-m ...``, in this process, the basic launcher; ``--set hydra/launcher=parallel`` runs two jobs
+at a time). Stage 2 adds the REAL fine-tune: the baseline's best checkpoint fine-tuned
+(``experiment/ablation=finetune init_from=<it>``) on ``--real-root`` (a NOCS root: Real/train,
+validated on Real/test) or, without one, on the same synthetic root as a stand-in; both
+checkpoints are then re-tested on the same split (``scenegrasp.training.retest``).
+
+CPU budget (2 cores; stage 1 measured at ~5.5 min per epoch of stage1_cpu, stage 2 at 3.1-3.3 s
+per batch of 8 at 640x480 for scene_net=fast and ~4x that for scene_net=paper,
+experiments/results/scene_net_cost.json):
+
+* stage 1: ``experiment=stage1_cpu trainer.max_epochs=4`` (capped at 30 min): ~24 min per job
+  (4 epochs of 225 steps, the Chamfer gate opens in epoch 2-3), 9 jobs: ~3.6 h;
+* stage 2: ``experiment=stage2_cpu data.max_frames=240 trainer.max_epochs=4``: ~10 min per job
+  with scene_net=fast (baseline, rotation_6d), ~40 min with scene_net=paper (capped at 60 min),
+  the fine-tune 2 epochs ~5 min, two re-tests ~1 min each: ~70 min.
+
+``--tiny`` uses experiment=stage1_tiny / stage2_tiny for one epoch each (seconds per job): the
+test of this script. Run folders go to ``--runs-dir`` (default ``outputs/ablations/<time>/``),
+one per ablation: ``stage1/<name>/``, ``stage2/<name>/``, ``stage2_finetune/``,
+``stage2_retest/{baseline,finetune}/``. Running the script again with the same ``--runs-dir``
+resumes every unfinished job from its last checkpoint (finished ones return at once). The table (``--out``, default ``experiments/results/ablations/``) is
+``ablations.md``; ``ablations.json`` has every row with all its test metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import platform
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from scenegrasp import cli
+from scenegrasp.config import compose_config, config_dir
+from scenegrasp.training.tracking import markdown_table
+from scenegrasp.utils.io import read_json, write_json_atomic, write_text_atomic
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage's sweep: its command, ablations, base overrides and table columns."""
+
+    number: int
+    command: str
+    ablations: tuple[str, ...]
+    cpu: tuple[str, ...]
+    tiny: tuple[str, ...]
+    columns: tuple[tuple[str, str], ...]  # (metric key, column title)
+
+
+STAGE1 = Stage(
+    1, "shapegrasp",
+    ("baseline", "no_scale_input", "no_gate", "theta_chamfer_low", "theta_chamfer_high",
+     "loss_grasp_x10", "loss_6dof_1", "top_k_all", "top_k_small"),
+    ("experiment=stage1_cpu", "trainer.max_epochs=4", "trainer.max_time=00:00:30:00",
+     "scale_figure.enabled=false"),
+    ("experiment=stage1_tiny", "trainer=cpu", "trainer.max_epochs=1", "scale_figure.enabled=false"),
+    (("test/chamfer_cm", "Chamfer (cm)"), ("test/gs_ap", "gs AP"), ("test/gs_acc", "gs acc"),
+     ("test/width_acc", "width acc"), ("test/approach_err_deg", "approach err (deg)")),
+)  # fmt: skip
+STAGE2 = Stage(
+    2, "scenegrasp",
+    ("baseline", "backbone_paper", "rotation_6d"),
+    ("experiment=stage2_cpu", "data.max_frames=240", "trainer.max_epochs=4",
+     "trainer.max_time=00:01:00:00"),
+    ("experiment=stage2_tiny", "trainer=cpu", "trainer.max_epochs=1"),
+    (("test/loss", "loss"), ("test/loss_pose", "pose loss"),
+     ("test/loss_embedding", "embedding loss"), ("test/iou50", "IoU50"),
+     ("test/10deg10cm", "10deg10cm")),
+)  # fmt: skip
+STAGES = {1: STAGE1, 2: STAGE2}
+FINETUNE_EPOCHS = {"cpu": 2, "tiny": 1}
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+# --------------------------------------------------------------------------------------------
+
+
+def _sweep_args(stage: Stage, size: str, names: Sequence[str], extra: Sequence[str],
+                sweep_dir: Path) -> list[str]:  # fmt: skip
+    base = stage.cpu if size == "cpu" else stage.tiny
+    # one folder per ablation name (not per job number): a rerun with another --only selection
+    # resumes each ablation from its own checkpoints, never from another ablation's
+    return ["train", stage.command, "-m", *base, *extra,
+            "experiment/ablation=" + ",".join(names), f"hydra.sweep.dir={sweep_dir}",
+            "hydra.sweep.subdir=${hydra.runtime.choices.experiment/ablation}"]  # fmt: skip
+
+
+def _data_root(root: str | None) -> list[str]:
+    return [f"data.root={Path(root).resolve()}"] if root else []
+
+
+def _real_data(real_root: str | None, for_test: bool) -> list[str]:
+    """Overrides that point stage-2 data at a NOCS root's REAL splits (nothing without one)."""
+    if not real_root:
+        return []
+    root = Path(real_root).resolve()
+    common = [f"data.root={root}", "data.flavour=real", "data.target.unposed=ignore",
+              f"data.embeddings_path={root / 'embeddings.npz'}"]  # fmt: skip
+    if for_test:
+        return [*common, "data.test_split=Real/test"]
+    return [*common, "data.train_split=Real/train", "data.val_split=Real/test",
+            "data.test_split=null"]  # fmt: skip
+
+
+def _run(argv: list[str], dry_run: bool) -> int:
+    print("$ scenegrasp " + " ".join(argv), flush=True)
+    return 0 if dry_run else cli.main(argv)
+
+
+def run_finetune(
+    args: argparse.Namespace, size: str, extra: Sequence[str], runs: Path
+) -> tuple[int, list[str]]:
+    """Fine-tune the stage-2 baseline's best checkpoint, then re-test both on the same split.
+
+    Returns the exit status and the commands (as a person would type them).
+    """
+    from scenegrasp.training.retest import run_retest
+
+    baseline = runs / "stage2" / "baseline"
+    summary = baseline / "metrics.json"
+    if not args.dry_run and not summary.is_file():
+        print("fine-tune skipped: the stage-2 baseline did not finish", file=sys.stderr)
+        return 1, []
+    best = baseline / read_json(summary)["best_checkpoint"] if summary.is_file() else "<best>"
+    ft_dir = runs / "stage2_finetune"
+    base = STAGE2.cpu if size == "cpu" else STAGE2.tiny
+    argv = ["train", "scenegrasp", *base, *extra, "experiment/ablation=finetune",
+            f"init_from={best}", f"trainer.max_epochs={FINETUNE_EPOCHS[size]}",
+            *_real_data(args.real_root, for_test=False), f"hydra.run.dir={ft_dir}"]  # fmt: skip
+    test_data = _list(_real_data(args.real_root, for_test=True))
+    retests = [(run_dir, runs / "stage2_retest" / name)
+               for name, run_dir in (("baseline", baseline), ("finetune", ft_dir))]  # fmt: skip
+    retest_lines = [f'python -m scenegrasp.training.retest run_dir={run_dir} '
+                    f'"overrides={test_data}" hydra.run.dir={out}' for run_dir, out in retests]  # fmt: skip
+    commands = ["scenegrasp " + " ".join(argv), *retest_lines]
+    if _run(argv, args.dry_run) != 0 or args.dry_run:
+        return (0 if args.dry_run else 1), commands
+    for (run_dir, out), line in zip(retests, retest_lines):
+        print(f"$ {line}", flush=True)
+        cfg = compose_config("retest", [f"run_dir={run_dir}", f"overrides={test_data}"],
+                             output_dir=out)  # fmt: skip
+        run_retest(cfg)
+    return 0, commands
+
+
+def _list(items: Sequence[str]) -> str:
+    """A Hydra list override value of ``key=value`` strings (quoted: ``=`` is grammar)."""
+    return "[" + ",".join(f"'{i}'" for i in items) + "]"
+
+
+# --------------------------------------------------------------------------------------------
+# The table
+# --------------------------------------------------------------------------------------------
+
+
+def _job_dirs(sweep_dir: Path) -> dict[str, Path]:
+    """Ablation name -> job folder of a sweep (from each job's .hydra/overrides.yaml)."""
+    jobs: dict[str, Path] = {}
+    if not sweep_dir.is_dir():
+        return jobs
+    for job in sorted(p for p in sweep_dir.iterdir() if p.is_dir()):
+        overrides = job / ".hydra" / "overrides.yaml"
+        if not overrides.is_file():
+            continue
+        for item in OmegaConf.load(overrides):
+            key, _, value = str(item).partition("=")
+            if key == "experiment/ablation":
+                jobs[value] = job
+    return jobs
+
+
+def describe(name: str) -> str:
+    """What an ablation changes, from its config file: ``loss.gate=False``, ``scene_net=paper``."""
+    path = config_dir() / "experiment" / "ablation" / f"{name}.yaml"
+    node = OmegaConf.load(path) if path.is_file() else None
+    if node is None or not OmegaConf.to_container(node):
+        return "-"
+    data = OmegaConf.to_container(node, resolve=False)
+    assert isinstance(data, dict)
+    changes = []
+    for entry in data.pop("defaults", []) or []:
+        for key, value in entry.items() if isinstance(entry, dict) else []:
+            changes.append(f"{key.replace('override /', '')}={value}")
+
+    def flat(value: Any, prefix: str) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                flat(v, f"{prefix}{k}.")
+        else:
+            changes.append(f"{prefix[:-1]}={'<checkpoint>' if value == '???' else value}")
+
+    flat(data, "")
+    return ", ".join(f"`{c}`" for c in changes)
+
+
+def _minutes(job: Path) -> float | None:
+    start, end = job / ".hydra" / "config.yaml", job / "metrics.json"
+    if not (start.is_file() and end.is_file()):
+        return None
+    return round((end.stat().st_mtime - start.stat().st_mtime) / 60.0, 1)
+
+
+def _row(stage: int, name: str, change: str, job: Path | None, test: Mapping[str, Any] | None,
+         summary: Mapping[str, Any] | None) -> dict[str, Any]:  # fmt: skip
+    return {
+        "stage": stage,
+        "ablation": name,
+        "change": change,
+        "run_dir": str(job) if job else None,
+        "status": "done" if test is not None else "failed or missing",
+        "global_step": (summary or {}).get("global_step"),
+        "minutes": _minutes(job) if job else None,
+        "test": dict(test or {}),
+    }
+
+
+def collect_rows(runs: Path, stages: Sequence[int]) -> list[dict[str, Any]]:
+    """One row per ablation job (and the two re-tested fine-tune rows) of ``runs``."""
+    rows = []
+    for number in stages:
+        stage = STAGES[number]
+        jobs = _job_dirs(runs / f"stage{number}")
+        for name in stage.ablations:
+            job = jobs.get(name)
+            if job is None:
+                continue
+            metrics = job / "metrics.json"
+            summary = read_json(metrics) if metrics.is_file() else None
+            rows.append(_row(number, name, describe(name), job,
+                             (summary or {}).get("test") if summary else None, summary))  # fmt: skip
+        retest = runs / "stage2_retest"
+        if number == 2 and retest.is_dir():
+            for name in ("baseline", "finetune"):
+                metrics = retest / name / "metrics.json"
+                result = read_json(metrics) if metrics.is_file() else None
+                label = f"{'no fine-tune' if name == 'baseline' else 'fine-tuned'} (re-tested)"
+                tuned = runs / "stage2_finetune"
+                summary = read_json(tuned / "metrics.json") if name == "finetune" and (
+                    tuned / "metrics.json").is_file() else None  # fmt: skip
+                row = _row(2, label, describe("finetune") if name == "finetune" else "-",
+                           tuned if name == "finetune" else None, (result or {}).get("test"),
+                           summary)  # fmt: skip
+                row["run_dir"] = str(retest / name)
+                rows.append(row)
+    return rows
+
+
+def render(rows: Sequence[Mapping[str, Any]], header: str) -> str:
+    """The Markdown document: a header and ONE comparison table of every row."""
+    metric_cols: list[tuple[str, str]] = []
+    for number in sorted({int(r["stage"]) for r in rows}):
+        present = {k for r in rows if r["stage"] == number for k in r["test"]}
+        metric_cols += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
+    columns = ["stage", "ablation", "change", "steps", "min", *[t for _, t in metric_cols]]
+    table_rows = []
+    for r in rows:
+        stage_keys = {k for k, _ in STAGES[int(r["stage"])].columns}
+        values = [r["test"].get(k) if k in stage_keys else None for k, _ in metric_cols]
+        name = r["ablation"] if r["status"] == "done" else f"{r['ablation']} ({r['status']})"
+        table_rows.append([r["stage"], name, r["change"], r["global_step"], r["minutes"], *values])
+    return header + "\n" + markdown_table(columns, table_rows)
+
+
+def _header(args: argparse.Namespace, size: str, runs: Path, commands: Sequence[str]) -> str:
+    lines = [
+        "# Ablations",
+        "",
+        f"Generated by `python experiments/ablations.py` on {dt.datetime.now():%Y-%m-%d %H:%M} "
+        f"({platform.platform()}, {os.cpu_count()} CPUs), size `{size}`, runs in `{runs}`.",
+        "Each row is one run of the base experiment with one config delta of "
+        "`conf/experiment/ablation/` (`change`); metrics are the test metrics of its best "
+        "checkpoint (stage 1: the object set's test split; stage 2: the scene test split; the "
+        "two fine-tune rows re-test both checkpoints on the same split). `steps`: optimizer "
+        "steps, `min`: wall clock of the job.",
+        "",
+        "Commands:",
+        "",
+        *[f"    {c}" for c in commands],
+        "",
+    ]
+    if not args.real_root:
+        lines += ["No `--real-root`: the fine-tune rows fine-tune on the same synthetic root "
+                  "(a stand-in for NOCS REAL).", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# main
+# --------------------------------------------------------------------------------------------
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--stage", choices=("1", "2", "all"), default="all")
+    p.add_argument("--only", default=None, help="comma-separated ablation names")
+    p.add_argument("--tiny", action="store_true", help="stage1_tiny / stage2_tiny, one epoch")
+    p.add_argument("--objects-root", default=None, help="stage-1 data.root")
+    p.add_argument("--scenes-root", default=None, help="stage-2 data.root")
+    p.add_argument("--real-root", default=None, help="a NOCS root for the REAL fine-tune")
+    p.add_argument("--runs-dir", default=None, help="default outputs/ablations/<time>")
+    p.add_argument("--out", default="experiments/results/ablations", help="table folder")
+    p.add_argument("--set", action="append", default=[], help="override for every job")
+    p.add_argument("--set1", action="append", default=[], help="override for stage-1 jobs")
+    p.add_argument("--set2", action="append", default=[], help="override for stage-2 jobs")
+    p.add_argument("--no-finetune", action="store_true", help="skip the stage-2 fine-tune")
+    p.add_argument("--dry-run", action="store_true", help="print the commands only")
+    p.add_argument("--table-only", action="store_true", help="only rebuild the table")
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the sweeps, write the table; the exit status (1 when a job failed)."""
+    args = parse_args(argv)
+    size = "tiny" if args.tiny else "cpu"
+    stages = [1, 2] if args.stage == "all" else [int(args.stage)]
+    only = set(args.only.split(",")) if args.only else None
+    stamp = dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+    runs = Path(args.runs_dir or Path("outputs") / "ablations" / stamp).resolve()
+    known = set(STAGE1.ablations) | set(STAGE2.ablations) | {"finetune"}
+    if only and only - known:
+        print(f"unknown ablations {sorted(only - known)}; known: {sorted(known)}", file=sys.stderr)
+        return 2
+    status, commands = 0, []
+    for number in stages:
+        stage = STAGES[number]
+        names = [n for n in stage.ablations if only is None or n in only]
+        if number == 2 and only and "finetune" in only and "baseline" not in names:
+            names.insert(0, "baseline")  # the fine-tune starts from it
+        if not names:
+            continue
+        root = args.objects_root if number == 1 else args.scenes_root
+        extra = [*_data_root(root), *args.set, *(args.set1 if number == 1 else args.set2)]
+        argv = _sweep_args(stage, size, names, extra, runs / f"stage{number}")
+        commands.append("scenegrasp " + " ".join(argv))
+        if not args.table_only:
+            status = max(status, _run(argv, args.dry_run))
+        finetune = not args.no_finetune and (only is None or "finetune" in only)
+        if number == 2 and finetune and not args.table_only:
+            code, more = run_finetune(args, size, extra, runs)
+            status, commands = max(status, code), [*commands, *more]
+    if args.dry_run:
+        return 0
+    rows = collect_rows(runs, stages)
+    out = Path(args.out)
+    text = render(rows, _header(args, size, runs, commands))
+    write_text_atomic(out / "ablations.md", text)
+    write_json_atomic(out / "ablations.json", rows)
+    print(text)
+    print(f"wrote {out / 'ablations.md'} ({len(rows)} rows)", file=sys.stderr)
+    return 1 if status or any(r["status"] != "done" for r in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,239 @@
+"""Every experiment and ablation config composes and trains for one step; the ablation script.
+
+Experiments (``conf/experiment/*.yaml``) run on the tiny object set / scene root of the conftest
+with their own model, loss and optimiser settings, for one optimizer step, one validation and
+one test batch. Ablations (``conf/experiment/ablation/*.yaml``) run on top of ``stage1_tiny`` /
+``stage2_tiny``; each declares its stage in its header (``# Ablation (stage N)``; the reference,
+``baseline``, is both). ``experiments/ablations.py --tiny`` runs the ablation sweep itself.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+from scenegrasp.config import compose_config
+from scenegrasp.training.train import train_shapegrasp
+from scenegrasp.training.train_scene import train_scenegrasp
+
+REPO = Path(__file__).resolve().parents[3]
+EXPERIMENTS = REPO / "conf" / "experiment"
+ABLATIONS = EXPERIMENTS / "ablation"
+#: slow-marked: the paper-sized networks, the pipeline presets (more decoded points, val mAP);
+#: the other ablations of the tiny bases are slow-marked too, except the baseline (~1 s each)
+SLOW = {"stage1_cpu", "backbone_paper", "pipeline_stage1", "pipeline_stage2"}
+#: need a checkpoint to start from (init_from): test_finetune_configs_start_from_a_checkpoint
+FINETUNE = {"finetune_real", "finetune"}
+
+pytestmark = pytest.mark.usefixtures("clean_run_env")
+
+
+def ablation_stages(name: str) -> set[int]:
+    """The stages an ablation file declares in its header (``# Ablation (stage N)``)."""
+    text = (ABLATIONS / f"{name}.yaml").read_text()
+    if name == "baseline":
+        return {1, 2}
+    found = {int(n) for n in re.findall(r"^# Ablation \(stage (\d)\)", text, flags=re.M)}
+    assert found, f"{name}.yaml: no '# Ablation (stage N)' header line"
+    return found
+
+
+def experiment_stage(name: str) -> int:
+    if "stage1" in name:
+        return 1
+    if "stage2" in name or "finetune" in name:
+        return 2
+    raise AssertionError(f"experiment {name!r}: add it to experiment_stage() (stage 1 or 2?)")
+
+
+def _names(folder: Path) -> list[str]:
+    return sorted(p.stem for p in folder.glob("*.yaml"))
+
+
+@pytest.fixture(scope="module")
+def scene_root(make_scene_root) -> Path:
+    return make_scene_root("scenes", "scenes.config.intrinsics.height=128",
+                           "scenes.config.intrinsics.cy=63.5")  # fmt: skip
+
+
+ONE_STEP = ["trainer=cpu", "trainer.max_epochs=1", "++trainer.max_steps=1", "++trainer.max_time=null",
+            "++trainer.limit_val_batches=1", "++trainer.limit_test_batches=1",
+            "trainer.num_sanity_val_steps=0", "trainer.log_every_n_steps=1",
+            "++callbacks.progress_bar.refresh_rate=0"]  # fmt: skip
+
+
+def stage1_overrides(root: Path) -> list[str]:
+    return [*ONE_STEP, f"data.root={root}", "data.n_points=128", "data.num_workers=0",
+            "data.batch_size=4", "scale_figure.enabled=false"]  # fmt: skip
+
+
+def stage2_overrides(root: Path) -> list[str]:
+    return [*ONE_STEP, f"data.root={root}", "data.embeddings_path=null", "data.num_workers=0",
+            "data.batch_size=2", "data.test_split=test"]  # fmt: skip
+
+
+def _one_step(stage: int, overrides: list[str], run_dir: Path, object_root: Path,
+              scene_root: Path) -> dict:  # fmt: skip
+    if stage == 1:
+        cfg = compose_config("train_shapegrasp", [*overrides, *stage1_overrides(object_root)],
+                             output_dir=run_dir)  # fmt: skip
+        return train_shapegrasp(cfg)
+    cfg = compose_config("train_scenegrasp", [*overrides, *stage2_overrides(scene_root)],
+                         output_dir=run_dir)  # fmt: skip
+    return train_scenegrasp(cfg)
+
+
+def _params() -> list:
+    params = []
+    for name in _names(EXPERIMENTS):
+        if name not in FINETUNE:
+            marks = [pytest.mark.slow] if name in SLOW else []
+            params.append(pytest.param(experiment_stage(name), [f"experiment={name}"],
+                                       id=f"experiment={name}", marks=marks))  # fmt: skip
+    for name in _names(ABLATIONS):
+        if name in FINETUNE:
+            continue
+        for stage in sorted(ablation_stages(name)):
+            marks = [pytest.mark.slow] if name in SLOW or name != "baseline" else []
+            base = "stage1_tiny" if stage == 1 else "stage2_tiny"
+            params.append(pytest.param(stage, [f"experiment={base}", f"experiment/ablation={name}"],
+                                       id=f"stage{stage}-ablation={name}", marks=marks))  # fmt: skip
+    return params
+
+
+@pytest.mark.parametrize(("stage", "overrides"), _params())
+def test_every_experiment_config_trains_for_one_step(
+    stage, overrides, tiny_object_set, scene_root, tmp_path
+):
+    summary = _one_step(stage, overrides, tmp_path / "run", tiny_object_set, scene_root)
+    assert summary["global_step"] == 1
+    assert summary["test"]["test/loss"] is not None and summary["test"]["test/loss"] > 0
+    assert (tmp_path / "run" / "checkpoints" / "last.ckpt").is_file()
+
+
+def test_the_switches_of_the_ablations_reach_the_model_and_the_loss(tiny_object_set, tmp_path):
+    """no_scale_input and no_gate change the first step already (the other stage-1 ablations
+    only once the gate opens): their logged losses differ from the baseline's."""
+    import torch
+
+    losses = {}
+    for name in ("baseline", "no_scale_input", "no_gate"):
+        run = tmp_path / name
+        _one_step(1, ["experiment=stage1_tiny", f"experiment/ablation={name}"], run,
+                  tiny_object_set, tmp_path)  # fmt: skip
+        ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+        losses[name] = json.loads((run / "metrics.json").read_text())["test"]["test/loss"]
+        first = ckpt["state_dict"]["model.decoder.hidden.0.weight"]
+        assert first.shape[1] == 16 + (name != "no_scale_input"), name  # E (+ 1 scale input)
+        assert ckpt["hyper_parameters"]["loss_config"]["gate"] is (name != "no_gate")
+    assert losses["no_scale_input"] != losses["baseline"]
+    assert losses["no_gate"] != losses["baseline"]
+
+
+@pytest.mark.slow  # four stage-2 runs: ~12 s
+def test_finetune_configs_start_from_a_checkpoint(tiny_object_set, scene_root, tmp_path):
+    """experiment=finetune_real (its data pointed back at the tiny synthetic root) and
+    experiment/ablation=finetune: weights from init_from, a new step count, the lower LR."""
+    import torch
+
+    synthetic = ["data.train_split=train", "data.val_split=val", "data.flavour=auto"]
+    for base, delta in (
+        ("stage2_tiny", ["experiment=stage2_tiny", "experiment/ablation=finetune"]),
+        (None, ["experiment=finetune_real", *synthetic]),
+    ):
+        source = tmp_path / f"source_{base}"
+        _one_step(2, [f"experiment={base}"] if base else [], source, tiny_object_set, scene_root)
+        ckpt = source / "checkpoints" / "last.ckpt"
+        run = tmp_path / f"finetune_{base}"
+        summary = _one_step(2, [*delta, f"init_from={ckpt}"], run, tiny_object_set, scene_root)
+        assert summary["init_from"] == str(ckpt) and summary["global_step"] == 1
+        hp = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)["hyper_parameters"]
+        assert hp["optimizer"]["lr"] == pytest.approx(1e-4)
+
+
+# -- experiments/ablations.py ----------------------------------------------------------------
+
+
+def _script():
+    """experiments/ablations.py as a module (it is a script, not in a package)."""
+    if "scenegrasp_ablations_script" in sys.modules:
+        return sys.modules["scenegrasp_ablations_script"]
+    path = REPO / "experiments" / "ablations.py"
+    spec = importlib.util.spec_from_file_location("scenegrasp_ablations_script", path)
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_script_knows_every_ablation_config():
+    script = _script()
+    listed = set(script.STAGE1.ablations) | set(script.STAGE2.ablations) | {"finetune"}
+    assert listed == set(_names(ABLATIONS))
+    for name in script.STAGE1.ablations:
+        assert 1 in ablation_stages(name), name
+    for name in script.STAGE2.ablations:
+        assert 2 in ablation_stages(name), name
+
+
+def _run_script(args, tiny_object_set, scene_root, tmp_path, monkeypatch) -> tuple[int, Path]:
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "table"
+    code = _script().main([
+        "--tiny", f"--objects-root={tiny_object_set}", f"--scenes-root={scene_root}",
+        f"--runs-dir={tmp_path / 'runs'}", f"--out={out}",
+        "--set1=data.n_points=128", "--set1=model.model_config.n_points=128", *args,
+    ])  # fmt: skip
+    return code, out
+
+
+def test_ablation_script_writes_one_table_from_the_runs(
+    tiny_object_set, scene_root, tmp_path, monkeypatch
+):
+    code, out = _run_script(["--stage=1", "--only=baseline,no_gate"], tiny_object_set,
+                            scene_root, tmp_path, monkeypatch)  # fmt: skip
+    assert code == 0
+    rows = json.loads((out / "ablations.json").read_text())
+    assert [(r["stage"], r["ablation"], r["status"]) for r in rows] == [
+        (1, "baseline", "done"), (1, "no_gate", "done")]  # fmt: skip
+    runs = tmp_path / "runs" / "stage1"
+    for r in rows:  # each row's numbers are its own run's metrics.json
+        assert Path(r["run_dir"]) == runs / r["ablation"]
+        summary = json.loads((runs / r["ablation"] / "metrics.json").read_text())
+        assert r["test"] == summary["test"] and r["global_step"] == summary["global_step"] == 2
+    text = (out / "ablations.md").read_text()
+    assert text.count("| stage | ablation |") == 1  # one table
+    chamfer = f"{rows[1]['test']['test/chamfer_cm']:.4g}"
+    assert re.search(
+        rf"^\| 1 \| no_gate \| `loss.gate=False` \| 2 \| .*\| {chamfer} \|", text, re.M
+    )
+    # the same --runs-dir again: the finished jobs resume (nothing retrained), same table
+    code, out = _run_script(["--stage=1", "--only=no_gate"], tiny_object_set, scene_root,
+                            tmp_path, monkeypatch)  # fmt: skip
+    assert code == 0
+    again = json.loads((runs / "no_gate" / "metrics.json").read_text())
+    assert again["resumed_from"] == "checkpoints/last.ckpt" and again["global_step"] == 2
+
+
+@pytest.mark.slow  # every ablation of both stages, the fine-tune and two re-tests: ~1 min
+def test_ablation_script_full_tiny_sweep(tiny_object_set, scene_root, tmp_path, monkeypatch):
+    code, out = _run_script([], tiny_object_set, scene_root, tmp_path, monkeypatch)
+    assert code == 0
+    rows = json.loads((out / "ablations.json").read_text())
+    script = _script()
+    expected = [(1, n) for n in script.STAGE1.ablations] + [(2, n) for n in script.STAGE2.ablations]
+    expected += [(2, "no fine-tune (re-tested)"), (2, "fine-tuned (re-tested)")]
+    assert [(r["stage"], r["ablation"]) for r in rows] == expected
+    assert all(r["status"] == "done" for r in rows)
+    retested = {r["ablation"]: r["test"] for r in rows if "re-tested" in r["ablation"]}
+    baseline = next(r for r in rows if r["stage"] == 2 and r["ablation"] == "baseline")
+    # the re-test of the baseline's best checkpoint reproduces its own test metrics
+    assert retested["no fine-tune (re-tested)"]["test/loss"] == pytest.approx(
+        baseline["test"]["test/loss"], rel=1e-6)  # fmt: skip
+    assert retested["fine-tuned (re-tested)"]["test/loss"] != baseline["test"]["test/loss"]
