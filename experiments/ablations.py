@@ -49,8 +49,8 @@ from omegaconf import OmegaConf
 
 from scenegrasp import cli
 from scenegrasp.config import compose_config, config_dir
-from scenegrasp.training.tracking import markdown_table
 from scenegrasp.utils.io import read_json, write_json_atomic, write_text_atomic
+from scenegrasp.utils.markdown import markdown_table
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ import numpy as np
 
 from scenegrasp.objects.categories import CATEGORY_NAMES
 from scenegrasp.utils.io import atomic_path, write_text_atomic
+from scenegrasp.utils.markdown import markdown_table
 
 __all__ = ["PAPER", "grasp_table", "pose_table", "shape_table", "write_plots", "write_tables"]
 
@@ -47,12 +48,6 @@ def _fmt(value: Any, digits: int = 1) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
     return f"{value:.{digits}f}"
-
-
-def _markdown(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
 
 
 def pose_table(pose: Mapping[str, Any], method: str) -> tuple[list[str], list[list[str]]]:
@@ -105,7 +100,7 @@ def write_tables(out_dir: Path, tables: Mapping[str, tuple[list[str], list[list[
     """``<name>.md`` and ``<name>.csv`` per table, and ``tables.md`` with all of them."""
     parts = []
     for name, (headers, rows) in tables.items():
-        md = _markdown(headers, rows)
+        md = markdown_table(headers, rows)
         write_text_atomic(out_dir / f"{name}.md", md)
         buf = io.StringIO()
         writer = csv.writer(buf)

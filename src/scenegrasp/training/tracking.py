@@ -30,12 +30,13 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from scenegrasp.utils.markdown import markdown_table
+
 log = logging.getLogger(__name__)
 
 __all__ = [
     "finish_wandb",
     "log_run_outputs",
-    "markdown_table",
     "metrics_table",
     "read_wandb_history",
     "wandb_records",
@@ -79,21 +80,6 @@ def metrics_table(
     rows = [["all", *[overall.get(m) for m in names]]]
     rows += [[cat, *[vals.get(m) for m in names]] for cat, vals in sorted(per_category.items())]
     return ["category", *names], rows
-
-
-def _cell(value: Any, digits: int) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value).replace("|", "\\|")
-
-
-def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]], digits: int = 4) -> str:
-    """A GitHub Markdown table; floats with ``digits`` significant digits, ``None`` as ``-``."""
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(_cell(v, digits) for v in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------------------------

@@ -16,8 +16,9 @@ import pytest
 from scenegrasp import cli
 from scenegrasp.config import compose_config
 from scenegrasp.training.loggers import read_metrics_csv
-from scenegrasp.training.tracking import markdown_table, metrics_table, read_wandb_history
+from scenegrasp.training.tracking import metrics_table, read_wandb_history
 from scenegrasp.training.train import train_shapegrasp
+from scenegrasp.utils.markdown import markdown_table
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")
 
