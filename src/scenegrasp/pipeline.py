@@ -18,7 +18,9 @@ Every step is the ``scenegrasp`` command a user would type, run as a child proce
 keeps its own run folder and log, and a crash in one names it); the commands are logged and
 kept in ``pipeline.json``. A step whose output is there is skipped, so a killed pipeline
 continues with the same command (``fresh=true`` reruns everything; the generators resume
-on their own). Step overrides: ``extra.<step>=[key=value, ...]``.
+on their own). Step overrides: ``extra.<step>=[key=value, ...]``. The test split is predicted
+with ``gs_threshold=0``: every decoded grasp is kept with its score, so that the evaluation's
+success-coverage sweep sees the whole score range (the predictor's default keeps gs > 0.5).
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ def plan_steps(cfg: DictConfig) -> list[Step]:
             f"model.shape_checkpoint={_best(stage1)}", f"hydra.run.dir={stage2}"]),
         step("predict", out / "predict_test" / "predictions.npz", lambda: [
             "predict", f"scene_checkpoint={_best(stage2)}", f"root={scenes_root}",
-            f"split={split}", f"out_dir={out / 'predict_test'}"]),
+            f"split={split}", "gs_threshold=0.0", f"out_dir={out / 'predict_test'}"]),
         step("eval", out / "eval" / "metrics.json", lambda: [
             "eval", f"predictions={out / 'predict_test' / 'predictions.npz'}",
             f"root={scenes_root}", f"split={split}", f"physics.enabled={bool(cfg.physics)}",

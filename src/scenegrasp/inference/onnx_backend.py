@@ -54,6 +54,9 @@ def open_session(path: str | os.PathLike[str], threads: int | None = None) -> An
     if threads is not None:
         options.intra_op_num_threads = int(threads)
         options.inter_op_num_threads = 1
+    # onnxruntime's workers otherwise spin after each run, taking the cores from the torch
+    # stages that follow (peak finding, transforms): measured 2-3x slower stages
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 

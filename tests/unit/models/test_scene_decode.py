@@ -416,3 +416,19 @@ def test_decode_scene_one_decoder_pass_equals_per_image():
         assert torch.equal(got.grasp_index, expected.grasp_index)
         assert torch.allclose(got.grasp_poses, expected.grasp_poses, atol=1e-5)
     assert decode_scene(_outputs([[], []], "9d"), ae, "9d") == [[], []]
+
+
+@pytest.mark.parametrize("d", [0, 1, 2, 3, 7, 10, 25])
+@pytest.mark.parametrize("shape", [(1, 1), (3, 5), (17, 9), (48, 64)])
+def test_window_max_equals_max_pool(d, shape):
+    """The separable doubling window max against max_pool2d (-inf padding), NaN included."""
+    from scenegrasp.models.scene_net.decode import _window_max
+
+    torch.manual_seed(d)
+    for dtype in (torch.float32, torch.float64):
+        x = torch.rand(1, 1, *shape, dtype=dtype)
+        x[0, 0, shape[0] // 2, shape[1] // 3] = float("nan") if x.numel() > 4 else x.max()
+        want = torch.nn.functional.max_pool2d(x, 2 * d + 1, stride=1, padding=d)
+        got = _window_max(x, d)
+        assert torch.equal(torch.isnan(got), torch.isnan(want))
+        assert torch.equal(torch.nan_to_num(got, nan=-5.0), torch.nan_to_num(want, nan=-5.0))

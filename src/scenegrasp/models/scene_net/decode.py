@@ -219,8 +219,28 @@ def find_peaks(
 
 
 def _window_max(x: Tensor, d: int) -> Tensor:
-    """(1, 1, H, W) -> max over the (2d+1)^2 window around each pixel (outside: -inf)."""
-    return F.max_pool2d(x, kernel_size=2 * d + 1, stride=1, padding=d)
+    """(1, 1, H, W) -> max over the (2d+1)^2 window around each pixel (outside: -inf).
+
+    The same as ``F.max_pool2d(x, 2 d + 1, stride=1, padding=d)`` (NaN propagates too), as two
+    separable 1-D window maxima by doubling: ~log2(2 d + 1) elementwise maxima per axis instead
+    of (2 d + 1)^2 comparisons per pixel (max_pool2d took ~120 ms at 640x480, d = 10, here).
+    """
+    return _axis_window_max(_axis_window_max(x, d, 3), d, 2)
+
+
+def _axis_window_max(x: Tensor, d: int, dim: int) -> Tensor:
+    """Max over ``[i - d, i + d]`` along ``dim`` of a 4-D tensor (outside: -inf)."""
+    n, width = x.shape[dim], 2 * d + 1
+    pad = [0, 0, 0, 0]
+    pad[2 * (3 - dim)], pad[2 * (3 - dim) + 1] = d, d
+    m = F.pad(x, pad, value=float("-inf")) if d else x
+    span = 1  # m[i] = max over [i, i + span) of the padded row
+    while 2 * span <= width:
+        m = torch.maximum(
+            m.narrow(dim, 0, m.shape[dim] - span), m.narrow(dim, span, m.shape[dim] - span)
+        )
+        span *= 2
+    return torch.maximum(m.narrow(dim, 0, n), m.narrow(dim, width - span, n))
 
 
 def read_objects(
