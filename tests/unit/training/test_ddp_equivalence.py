@@ -14,9 +14,11 @@ checked): the grasp terms are means over the gated samples of a process's batch,
 gate partly open DDP weights the samples of a process with fewer gated ones more than one
 process would (``loss.gate=false``: 5e-4 relative after 3 steps, also checked, TOL_GATED = 2e-3).
 
-``ddp_fork`` (the processes forked from this one) runs in seconds; ``ddp_spawn`` (the strategy
-of ``trainer=ddp`` and ``ddp_cpu``: fresh interpreters) takes ~30 s and is marked slow. Both
-have the same gradient all-reduce, samplers and metric syncs.
+``ddp_spawn`` (the strategy of ``trainer=ddp`` and ``ddp_cpu``: fresh interpreters, ~30 s) is
+the default-run check. ``ddp_fork`` (processes forked from this one) runs in seconds but only
+with ``-m slow``: forked from a pytest process whose torch thread pools earlier tests started,
+its children can deadlock (they hung a full CI run). Both have the same gradient all-reduce,
+samplers and metric syncs.
 """
 
 from __future__ import annotations
@@ -83,9 +85,12 @@ fork_only = pytest.mark.skipif(
 )
 
 
+# ddp_spawn (fresh interpreters) in the default run: forking this pytest process after earlier
+# tests have started torch's thread pools can deadlock the children (it hung a full CI run), so
+# ddp_fork runs only with -m slow, where it is useful as a quick check of a single file.
 @pytest.mark.parametrize(
     "strategy",
-    [pytest.param("ddp_fork", marks=fork_only), pytest.param("ddp_spawn", marks=pytest.mark.slow)],
+    [pytest.param("ddp_spawn"), pytest.param("ddp_fork", marks=[fork_only, pytest.mark.slow])],
 )
 def test_two_processes_match_one_with_the_same_effective_batch(
     strategy, one_process, tiny_object_set, tmp_path
@@ -115,12 +120,12 @@ def test_two_processes_match_one_with_the_same_effective_batch(
         assert value is None or _rel(value, t2[key]) < TOL_REL, (key, value, t2[key])
 
 
-@fork_only
+@pytest.mark.slow  # two spawned processes: ~30 s
 def test_with_the_gate_open_ddp_weights_samples_per_process(tiny_object_set, tmp_path):
     """loss.gate=false: the grasp terms are means over each process's samples with labels, so
     the DDP loss drifts from the 1-process one, slightly (TOL_GATED)."""
     one = _train(tiny_object_set, tmp_path / "one", "data.batch_size=8", "loss.gate=false")
-    two = _ddp(tiny_object_set, tmp_path / "two", "ddp_fork", "loss.gate=false")
+    two = _ddp(tiny_object_set, tmp_path / "two", "ddp_spawn", "loss.gate=false")
     assert one["train"][0] == pytest.approx(two["train"][0], rel=1e-6)  # same start
     drift = [_rel(one["train"][s], two["train"][s]) for s in range(1, EPOCHS)]
     assert max(drift) < TOL_GATED, drift
