@@ -280,6 +280,16 @@ def render(rows: Sequence[Mapping[str, Any]], header: str) -> str:
     return header + "\n" + markdown_table(columns, table_rows)
 
 
+def _recorded_overrides(runs: Path) -> list[str]:
+    """``<job>: <overrides>`` of every job under ``runs`` (Hydra's ``.hydra/overrides.yaml``)."""
+    lines = []
+    for path in sorted(runs.glob("stage*/*/.hydra/overrides.yaml")):
+        overrides = OmegaConf.to_container(OmegaConf.load(path))
+        job = path.parent.parent
+        lines.append(f"{job.parent.name}/{job.name}: " + " ".join(str(o) for o in overrides))
+    return lines
+
+
 def _header(args: argparse.Namespace, size: str, runs: Path, commands: Sequence[str]) -> str:
     lines = [
         "# Ablations",
@@ -360,6 +370,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         return 0
     rows = collect_rows(runs, stages)
+    if args.table_only:  # the runs' own overrides, not the ones this invocation would use
+        commands = _recorded_overrides(runs)
     out = Path(args.out)
     text = render(rows, _header(args, size, runs, commands))
     write_text_atomic(out / "ablations.md", text)
