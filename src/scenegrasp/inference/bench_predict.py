@@ -129,19 +129,11 @@ def _shape_model(cfg: DictConfig) -> Any:
 
 
 def _scene_net(cfg: DictConfig, preset: str) -> Any:
-    from scenegrasp.models.scene_module import (
-        _checkpoint_net_config,
-        _net_config,
-        load_scene_weights,
-    )
+    from scenegrasp.models.scene_module import load_scene_net
     from scenegrasp.models.scene_net.network import SceneGraspNet, preset_config
-    from scenegrasp.models.shape_grasp_module import read_checkpoint
 
     if cfg.get("scene_checkpoint"):
-        path = str(cfg.scene_checkpoint)
-        net = SceneGraspNet(_net_config(_checkpoint_net_config(read_checkpoint(path), path)))
-        load_scene_weights(net, path)
-        return net.eval()
+        return load_scene_net(str(cfg.scene_checkpoint))[0].eval()
     return SceneGraspNet(preset_config(preset)).eval()
 
 

@@ -59,18 +59,16 @@ from scenegrasp.evaluation.predictions import (
     PredictedObject,
     validate_objects,
 )
-from scenegrasp.models.scene_module import _checkpoint_net_config, _net_config, load_scene_weights
+from scenegrasp.models.scene_module import load_scene_net
 from scenegrasp.models.scene_net.decode import ObjectPrediction, ShapeDecoder, decode_scene
 from scenegrasp.models.scene_net.network import (
     CELL_STRIDE,
     SIZE_DIVISOR,
-    SceneGraspNet,
     SceneGraspNetConfig,
 )
 from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
     load_shapegrasp_checkpoint,
-    read_checkpoint,
 )
 from scenegrasp.objects.categories import ID_TO_CATEGORY
 
@@ -463,9 +461,7 @@ class Predictor:
         hyper-parameter ``decode``; ``kwargs`` (``heatmap_threshold``, ...) override them.
         ``train_camera`` defaults to the one in the training scene root's manifest."""
         source = str(scene_ckpt)
-        ckpt = read_checkpoint(scene_ckpt)
-        net = SceneGraspNet(_net_config(_checkpoint_net_config(ckpt, source)))
-        load_scene_weights(net, scene_ckpt)
+        net, ckpt = load_scene_net(scene_ckpt)
         hparams = ckpt.get("hyper_parameters") or {}
         shape = shape_ckpt if shape_ckpt is not None else hparams.get("shape_checkpoint")
         if shape is None:

@@ -422,8 +422,21 @@ def load_scene_weights(
         ValueError: the checkpoint holds another network (the differing config fields and the
             tensors whose shapes differ, are missing or are extra are named), or no weights.
     """
+    return _load_net_state(net, read_checkpoint(path, map_location), str(path))
+
+
+def load_scene_net(
+    path: str | os.PathLike[str], map_location: Any = "cpu"
+) -> tuple[SceneGraspNet, dict[str, Any]]:
+    """The network of a stage-2 checkpoint, built from its saved config, with its weights;
+    and the checkpoint (read once, ``weights_only``)."""
     ckpt = read_checkpoint(path, map_location)
     source = str(path)
+    net = SceneGraspNet(_net_config(_checkpoint_net_config(ckpt, source)))
+    return _load_net_state(net, ckpt, source), ckpt
+
+
+def _load_net_state(net: SceneGraspNet, ckpt: Mapping[str, Any], source: str) -> SceneGraspNet:
     state = {
         k[len(NET_PREFIX) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(NET_PREFIX)
     }
