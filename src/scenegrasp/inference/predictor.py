@@ -459,7 +459,8 @@ class Predictor:
         """Load the stage-2 network and the stage-1 AE (``shape_ckpt``, else the stage-2
         hyper-parameter ``shape_checkpoint``). Peak-finding defaults come from the stage-2
         hyper-parameter ``decode``; ``kwargs`` (``heatmap_threshold``, ...) override them.
-        ``train_camera`` defaults to the one in the training scene root's manifest."""
+        ``train_camera`` defaults to the one the checkpoint saved (else the training scene
+        root's manifest; :func:`training_camera_from_checkpoint`)."""
         source = str(scene_ckpt)
         net, ckpt = load_scene_net(scene_ckpt)
         hparams = ckpt.get("hyper_parameters") or {}
