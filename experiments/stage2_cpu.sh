@@ -24,5 +24,5 @@ scenegrasp predict scene_checkpoint="$run/$best" root=$root split=test gs_thresh
 scenegrasp eval predictions="$run/predict_test/predictions.npz" root=$root split=test \
   "method_name='ours (stage2_cpu)'" physics.enabled=true out_dir="$out/eval"
 scenegrasp export scene_checkpoint="$run/$best" out_dir="$run/onnx"   # checked against torch
-cp "$run/metrics.json" "$run/config.yaml" "$run/onnx/export.json" "$out/"
+cp "$run/metrics.json" "$run/config.yaml" "$run/csv/metrics.csv" "$run/onnx/export.json" "$out/"
 echo "total wall clock (this invocation): $(( $(date +%s) - start )) s" | tee -a "$out/wall_clock.txt"
