@@ -6,6 +6,7 @@
     python experiments/ablations.py --dry-run            # print the commands, run nothing
     python experiments/ablations.py --table-only --runs-dir outputs/ablations/<stamp>
     python experiments/ablations.py --tiny --objects-root <tiny set> --scenes-root <tiny scenes>
+    python experiments/ablations.py --size small --stage 1 --seeds 0,1,2 --only baseline,no_gate
 
 Every ablation is a config delta in ``conf/experiment/ablation/`` on top of a base experiment;
 each stage is ONE Hydra sweep over ``experiment/ablation=<names>`` (``scenegrasp train <stage>
@@ -25,12 +26,17 @@ experiments/results/scene_net_cost.json):
   with scene_net=fast (baseline, rotation_6d), ~40 min with scene_net=paper (capped at 60 min),
   the fine-tune 2 epochs ~5 min, two re-tests ~1 min each: ~70 min.
 
-``--tiny`` uses experiment=stage1_tiny / stage2_tiny for one epoch each (seconds per job): the
-test of this script. Run folders go to ``--runs-dir`` (default ``outputs/ablations/<time>/``),
-one per ablation: ``stage1/<name>/``, ``stage2/<name>/``, ``stage2_finetune/``,
+Sizes (``--size``): ``cpu`` above; ``small`` (experiments/ablations_small.sh, the README's
+table) trains stage 1 with the pipeline's network (N = 512) on the default object set for 3
+epochs of 250 steps (~6 min a run) and stage 2 on the pipeline's demo scenes for 6 epochs;
+``tiny`` (``--tiny``) uses experiment=stage1_tiny / stage2_tiny for one epoch each (seconds per
+job): the test of this script. ``--seeds 0,1,2`` runs every selected ablation once per seed
+(folders ``<name>/seed<k>/``); the table then gives the mean ± sample std over the seeds. Run folders go to ``--runs-dir`` (default ``outputs/ablations/<time>/``),
+one per ablation (and seed): ``stage1/<name>/``, ``stage2/<name>/``, ``stage2_finetune/``,
 ``stage2_retest/{baseline,finetune}/``. Running the script again with the same ``--runs-dir``
 resumes every unfinished job from its last checkpoint (finished ones return at once). The table (``--out``, default ``experiments/results/ablations/``) is
-``ablations.md``; ``ablations.json`` has every row with all its test metrics.
+``ablations.md``; ``ablations.json`` has every run with all its test metrics,
+``ablations_summary.json`` the mean and std per ablation.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import argparse
 import datetime as dt
 import os
 import platform
+import statistics
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -55,38 +62,51 @@ from scenegrasp.utils.markdown import markdown_table
 
 @dataclass(frozen=True)
 class Stage:
-    """One stage's sweep: its command, ablations, base overrides and table columns."""
+    """One stage's sweep: its command, ablations, base overrides per size and table columns."""
 
     number: int
     command: str
     ablations: tuple[str, ...]
-    cpu: tuple[str, ...]
-    tiny: tuple[str, ...]
+    sizes: Mapping[str, tuple[str, ...]]  # size name -> the base overrides of every job
     columns: tuple[tuple[str, str], ...]  # (metric key, column title)
 
 
+SIZES = ("tiny", "small", "cpu")
 STAGE1 = Stage(
     1, "shapegrasp",
     ("baseline", "no_scale_input", "no_gate", "theta_chamfer_low", "theta_chamfer_high",
      "loss_grasp_x10", "loss_6dof_1", "top_k_all", "top_k_small"),
-    ("experiment=stage1_cpu", "trainer.max_epochs=4", "trainer.max_time=00:00:30:00",
-     "scale_figure.enabled=false"),
-    ("experiment=stage1_tiny", "trainer=cpu", "trainer.max_epochs=1", "scale_figure.enabled=false"),
+    {
+        "cpu": ("experiment=stage1_cpu", "trainer.max_epochs=4", "trainer.max_time=00:00:30:00",
+                "scale_figure.enabled=false"),
+        # the pipeline's network (N = 512) on the default object set: 3 epochs of 250 steps
+        "small": ("experiment=pipeline_stage1", "data.root=${paths.data_dir}/generated/objects/default",
+                  "trainer.max_epochs=3", "+trainer.limit_train_batches=250",
+                  "model.scheduler.step_size=300", "trainer.max_time=00:00:20:00",
+                  "scale_figure.enabled=false"),
+        "tiny": ("experiment=stage1_tiny", "trainer=cpu", "trainer.max_epochs=1",
+                 "scale_figure.enabled=false"),
+    },
     (("test/chamfer_cm", "Chamfer (cm)"), ("test/gs_ap", "gs AP"), ("test/gs_acc", "gs acc"),
      ("test/width_acc", "width acc"), ("test/approach_err_deg", "approach err (deg)")),
 )  # fmt: skip
 STAGE2 = Stage(
     2, "scenegrasp",
     ("baseline", "backbone_paper", "rotation_6d"),
-    ("experiment=stage2_cpu", "data.max_frames=240", "trainer.max_epochs=4",
-     "trainer.max_time=00:01:00:00"),
-    ("experiment=stage2_tiny", "trainer=cpu", "trainer.max_epochs=1"),
+    {
+        "cpu": ("experiment=stage2_cpu", "data.max_frames=240", "trainer.max_epochs=4",
+                "trainer.max_time=00:01:00:00"),
+        # the pipeline's demo scenes (320x256, 180 training frames): 6 epochs of 23 steps
+        "small": ("experiment=pipeline_stage2", "trainer.max_epochs=6",
+                  "trainer.max_time=00:00:12:00"),
+        "tiny": ("experiment=stage2_tiny", "trainer=cpu", "trainer.max_epochs=1"),
+    },
     (("test/loss", "loss"), ("test/loss_pose", "pose loss"),
      ("test/loss_embedding", "embedding loss"), ("test/iou50", "IoU50"),
      ("test/10deg10cm", "10deg10cm")),
 )  # fmt: skip
 STAGES = {1: STAGE1, 2: STAGE2}
-FINETUNE_EPOCHS = {"cpu": 2, "tiny": 1}
+FINETUNE_EPOCHS = {"cpu": 2, "small": 2, "tiny": 1}
 
 
 # --------------------------------------------------------------------------------------------
@@ -95,13 +115,20 @@ FINETUNE_EPOCHS = {"cpu": 2, "tiny": 1}
 
 
 def _sweep_args(stage: Stage, size: str, names: Sequence[str], extra: Sequence[str],
-                sweep_dir: Path) -> list[str]:  # fmt: skip
-    base = stage.cpu if size == "cpu" else stage.tiny
-    # one folder per ablation name (not per job number): a rerun with another --only selection
-    # resumes each ablation from its own checkpoints, never from another ablation's
-    return ["train", stage.command, "-m", *base, *extra,
+                sweep_dir: Path, seeds: Sequence[int] = ()) -> list[str]:  # fmt: skip
+    # one folder per ablation name (and seed), not per job number: a rerun with another --only
+    # or --seeds selection resumes each run from its own checkpoints, never from another's
+    subdir = "${hydra.runtime.choices.experiment/ablation}"
+    seed = []
+    if seeds:
+        subdir += "/seed${seed}"
+        seed = ["seed=" + ",".join(str(s) for s in seeds)]
+    # the seed axis first: Hydra's basic sweeper nests the later axes inside the earlier ones,
+    # so every ablation runs for one seed before any runs for the next (a cut-off sweep stays
+    # a balanced comparison)
+    return ["train", stage.command, "-m", *stage.sizes[size], *extra, *seed,
             "experiment/ablation=" + ",".join(names), f"hydra.sweep.dir={sweep_dir}",
-            "hydra.sweep.subdir=${hydra.runtime.choices.experiment/ablation}"]  # fmt: skip
+            f"hydra.sweep.subdir={subdir}"]  # fmt: skip
 
 
 def _data_root(root: str | None) -> list[str]:
@@ -135,15 +162,16 @@ def run_finetune(
     """
     from scenegrasp.training.retest import run_retest
 
-    baseline = runs / "stage2" / "baseline"
+    seeds = _job_dirs(runs / "stage2").get("baseline", {})
+    # with --seeds the fine-tune starts from the baseline of the first seed
+    baseline = seeds[min(seeds, key=lambda s: s or 0)] if seeds else runs / "stage2" / "baseline"
     summary = baseline / "metrics.json"
     if not args.dry_run and not summary.is_file():
         print("fine-tune skipped: the stage-2 baseline did not finish", file=sys.stderr)
         return 1, []
     best = baseline / read_json(summary)["best_checkpoint"] if summary.is_file() else "<best>"
     ft_dir = runs / "stage2_finetune"
-    base = STAGE2.cpu if size == "cpu" else STAGE2.tiny
-    argv = ["train", "scenegrasp", *base, *extra, "experiment/ablation=finetune",
+    argv = ["train", "scenegrasp", *STAGE2.sizes[size], *extra, "experiment/ablation=finetune",
             f"init_from={best}", f"trainer.max_epochs={FINETUNE_EPOCHS[size]}",
             *_real_data(args.real_root, for_test=False), f"hydra.run.dir={ft_dir}"]  # fmt: skip
     test_data = _list(_real_data(args.real_root, for_test=True))
@@ -172,19 +200,17 @@ def _list(items: Sequence[str]) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def _job_dirs(sweep_dir: Path) -> dict[str, Path]:
-    """Ablation name -> job folder of a sweep (from each job's .hydra/overrides.yaml)."""
-    jobs: dict[str, Path] = {}
+def _job_dirs(sweep_dir: Path) -> dict[str, dict[int | None, Path]]:
+    """Ablation name -> seed (None: not swept) -> job folder, from each job's overrides.yaml."""
+    jobs: dict[str, dict[int | None, Path]] = {}
     if not sweep_dir.is_dir():
         return jobs
-    for job in sorted(p for p in sweep_dir.iterdir() if p.is_dir()):
-        overrides = job / ".hydra" / "overrides.yaml"
-        if not overrides.is_file():
-            continue
-        for item in OmegaConf.load(overrides):
-            key, _, value = str(item).partition("=")
-            if key == "experiment/ablation":
-                jobs[value] = job
+    for overrides in sorted(sweep_dir.glob("**/.hydra/overrides.yaml")):
+        values = dict(str(item).partition("=")[::2] for item in OmegaConf.load(overrides))
+        name = values.get("experiment/ablation")
+        if name is not None:
+            seed = int(values["seed"]) if "seed" in values else None
+            jobs.setdefault(name, {})[seed] = overrides.parent.parent
     return jobs
 
 
@@ -220,10 +246,11 @@ def _minutes(job: Path) -> float | None:
 
 
 def _row(stage: int, name: str, change: str, job: Path | None, test: Mapping[str, Any] | None,
-         summary: Mapping[str, Any] | None) -> dict[str, Any]:  # fmt: skip
+         summary: Mapping[str, Any] | None, seed: int | None = None) -> dict[str, Any]:  # fmt: skip
     return {
         "stage": stage,
         "ablation": name,
+        "seed": seed,
         "change": change,
         "run_dir": str(job) if job else None,
         "status": "done" if test is not None else "failed or missing",
@@ -240,13 +267,12 @@ def collect_rows(runs: Path, stages: Sequence[int]) -> list[dict[str, Any]]:
         stage = STAGES[number]
         jobs = _job_dirs(runs / f"stage{number}")
         for name in stage.ablations:
-            job = jobs.get(name)
-            if job is None:
-                continue
-            metrics = job / "metrics.json"
-            summary = read_json(metrics) if metrics.is_file() else None
-            rows.append(_row(number, name, describe(name), job,
-                             (summary or {}).get("test") if summary else None, summary))  # fmt: skip
+            for seed, job in sorted(jobs.get(name, {}).items(), key=lambda kv: kv[0] or 0):
+                metrics = job / "metrics.json"
+                summary = read_json(metrics) if metrics.is_file() else None
+                rows.append(_row(number, name, describe(name), job,
+                                 (summary or {}).get("test") if summary else None, summary,
+                                 seed))  # fmt: skip
         retest = runs / "stage2_retest"
         if number == 2 and retest.is_dir():
             for name in ("baseline", "finetune"):
@@ -264,29 +290,72 @@ def collect_rows(runs: Path, stages: Sequence[int]) -> list[dict[str, Any]]:
     return rows
 
 
-def render(rows: Sequence[Mapping[str, Any]], header: str) -> str:
-    """The Markdown document: a header and ONE comparison table of every row."""
-    metric_cols: list[tuple[str, str]] = []
-    for number in sorted({int(r["stage"]) for r in rows}):
-        present = {k for r in rows if r["stage"] == number for k in r["test"]}
-        metric_cols += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
-    columns = ["stage", "ablation", "change", "steps", "min", *[t for _, t in metric_cols]]
-    table_rows = []
+def summarize(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One entry per (stage, ablation), in row order: its seeds, and the mean and sample
+    standard deviation (ddof 1; None for one run) of every test metric over its finished runs."""
+    groups: dict[tuple[int, str], list[Mapping[str, Any]]] = {}
     for r in rows:
-        stage_keys = {k for k, _ in STAGES[int(r["stage"])].columns}
-        values = [r["test"].get(k) if k in stage_keys else None for k, _ in metric_cols]
-        name = r["ablation"] if r["status"] == "done" else f"{r['ablation']} ({r['status']})"
-        table_rows.append([r["stage"], name, r["change"], r["global_step"], r["minutes"], *values])
+        groups.setdefault((int(r["stage"]), str(r["ablation"])), []).append(r)
+    out = []
+    for (stage, name), runs in groups.items():
+        done = [r for r in runs if r["status"] == "done"]
+        keys = sorted({k for r in done for k in r["test"]})
+        mean, std = {}, {}
+        for k in keys:
+            values = [float(r["test"][k]) for r in done if r["test"].get(k) is not None]
+            if not values:
+                continue
+            mean[k] = statistics.fmean(values)
+            std[k] = statistics.stdev(values) if len(values) > 1 else None
+        steps = [r["global_step"] for r in done if r["global_step"] is not None]
+        minutes = [r["minutes"] for r in done if r["minutes"] is not None]
+        out.append({
+            "stage": stage, "ablation": name, "change": runs[0]["change"],
+            "seeds": [r["seed"] for r in done], "runs": len(runs), "done": len(done),
+            "global_step": max(steps) if steps else None,
+            "minutes": round(statistics.fmean(minutes), 1) if minutes else None,
+            "mean": mean, "std": std,
+        })  # fmt: skip
+    return out
+
+
+def _cell(mean: float | None, std: float | None) -> str | float | None:
+    if mean is None or std is None:
+        return mean
+    return f"{mean:.4g} ± {std:.2g}"
+
+
+def render(rows: Sequence[Mapping[str, Any]], header: str) -> str:
+    """The Markdown document: a header and ONE comparison table, a line per ablation (the
+    mean ± sample std over its seeds where it has several)."""
+    groups = summarize(rows)
+    metric_cols: list[tuple[str, str]] = []
+    for number in sorted({g["stage"] for g in groups}):
+        present = {k for g in groups if g["stage"] == number for k in g["mean"]}
+        metric_cols += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
+    columns = ["stage", "ablation", "change", "runs", "steps", "min", *[t for _, t in metric_cols]]
+    table_rows = []
+    for g in groups:
+        stage_keys = {k for k, _ in STAGES[g["stage"]].columns}
+        values = [_cell(g["mean"].get(k), g["std"].get(k)) if k in stage_keys else None
+                  for k, _ in metric_cols]  # fmt: skip
+        name = g["ablation"]
+        if g["done"] < g["runs"]:
+            name += f" ({g['runs'] - g['done']} failed or missing)"
+        runs = str(g["done"]) if g["seeds"] in ([], [None]) else (
+            f"{g['done']} (seeds {','.join(str(s) for s in g['seeds'])})")  # fmt: skip
+        table_rows.append([g["stage"], name, g["change"], runs, g["global_step"], g["minutes"],
+                           *values])  # fmt: skip
     return header + "\n" + markdown_table(columns, table_rows)
 
 
 def _recorded_overrides(runs: Path) -> list[str]:
     """``<job>: <overrides>`` of every job under ``runs`` (Hydra's ``.hydra/overrides.yaml``)."""
     lines = []
-    for path in sorted(runs.glob("stage*/*/.hydra/overrides.yaml")):
+    for path in sorted(runs.glob("stage*/**/.hydra/overrides.yaml")):
         overrides = OmegaConf.to_container(OmegaConf.load(path))
-        job = path.parent.parent
-        lines.append(f"{job.parent.name}/{job.name}: " + " ".join(str(o) for o in overrides))
+        job = path.parent.parent.relative_to(runs)
+        lines.append(f"{job.as_posix()}: " + " ".join(str(o) for o in overrides))
     return lines
 
 
@@ -296,11 +365,12 @@ def _header(args: argparse.Namespace, size: str, runs: Path, commands: Sequence[
         "",
         f"Generated by `python experiments/ablations.py` on {dt.datetime.now():%Y-%m-%d %H:%M} "
         f"({platform.platform()}, {os.cpu_count()} CPUs), size `{size}`, runs in `{runs}`.",
-        "Each row is one run of the base experiment with one config delta of "
+        "Each row is the base experiment with one config delta of "
         "`conf/experiment/ablation/` (`change`); metrics are the test metrics of its best "
         "checkpoint (stage 1: the object set's test split; stage 2: the scene test split; the "
-        "two fine-tune rows re-test both checkpoints on the same split). `steps`: optimizer "
-        "steps, `min`: wall clock of the job.",
+        "two fine-tune rows re-test both checkpoints on the same split). `runs`: finished "
+        "runs (seeds); with several, a cell is the mean ± sample std over them. `steps`: "
+        "optimizer steps, `min`: mean wall clock of a run.",
         "",
         "Commands:",
         "",
@@ -322,7 +392,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--stage", choices=("1", "2", "all"), default="all")
     p.add_argument("--only", default=None, help="comma-separated ablation names")
-    p.add_argument("--tiny", action="store_true", help="stage1_tiny / stage2_tiny, one epoch")
+    p.add_argument("--size", choices=SIZES, default="cpu", help="the base config of every job")
+    p.add_argument("--tiny", action="store_true", help="the same as --size tiny")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        help="comma-separated seeds: every selected ablation runs once per seed",
+    )
     p.add_argument("--objects-root", default=None, help="stage-1 data.root")
     p.add_argument("--scenes-root", default=None, help="stage-2 data.root")
     p.add_argument("--real-root", default=None, help="a NOCS root for the REAL fine-tune")
@@ -340,7 +416,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the sweeps, write the table; the exit status (1 when a job failed)."""
     args = parse_args(argv)
-    size = "tiny" if args.tiny else "cpu"
+    size = "tiny" if args.tiny else args.size
+    try:
+        seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else []
+    except ValueError:
+        print(f"--seeds {args.seeds!r}: expected comma-separated integers", file=sys.stderr)
+        return 2
     stages = [1, 2] if args.stage == "all" else [int(args.stage)]
     only = set(args.only.split(",")) if args.only else None
     stamp = dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
@@ -359,7 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             continue
         root = args.objects_root if number == 1 else args.scenes_root
         extra = [*_data_root(root), *args.set, *(args.set1 if number == 1 else args.set2)]
-        argv = _sweep_args(stage, size, names, extra, runs / f"stage{number}")
+        argv = _sweep_args(stage, size, names, extra, runs / f"stage{number}", seeds)
         commands.append("scenegrasp " + " ".join(argv))
         if not args.table_only:
             status = max(status, _run(argv, args.dry_run))
@@ -376,6 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = render(rows, _header(args, size, runs, commands))
     write_text_atomic(out / "ablations.md", text)
     write_json_atomic(out / "ablations.json", rows)
+    write_json_atomic(out / "ablations_summary.json", summarize(rows))
     print(text)
     print(f"wrote {out / 'ablations.md'} ({len(rows)} rows)", file=sys.stderr)
     return 1 if status or any(r["status"] != "done" for r in rows) else 0

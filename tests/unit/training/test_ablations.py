@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 from scenegrasp.config import compose_config
 from scenegrasp.training.train import train_shapegrasp
@@ -211,7 +212,7 @@ def test_ablation_script_writes_one_table_from_the_runs(
     assert text.count("| stage | ablation |") == 1  # one table
     chamfer = f"{rows[1]['test']['test/chamfer_cm']:.4g}"
     assert re.search(
-        rf"^\| 1 \| no_gate \| `loss.gate=False` \| 2 \| .*\| {chamfer} \|", text, re.M
+        rf"^\| 1 \| no_gate \| `loss.gate=False` \| 1 \| 2 \| .*\| {chamfer} \|", text, re.M
     )
     # the same --runs-dir again: the finished jobs resume (nothing retrained), same table
     code, out = _run_script(["--stage=1", "--only=no_gate"], tiny_object_set, scene_root,
@@ -219,6 +220,47 @@ def test_ablation_script_writes_one_table_from_the_runs(
     assert code == 0
     again = json.loads((runs / "no_gate" / "metrics.json").read_text())
     assert again["resumed_from"] == "checkpoints/last.ckpt" and again["global_step"] == 2
+
+
+def test_ablation_script_runs_each_ablation_once_per_seed_and_tables_mean_and_std(
+    tiny_object_set, scene_root, tmp_path, monkeypatch
+):
+    code, out = _run_script(["--stage=1", "--only=baseline", "--seeds=0,1"], tiny_object_set,
+                            scene_root, tmp_path, monkeypatch)  # fmt: skip
+    assert code == 0
+    rows = json.loads((out / "ablations.json").read_text())
+    runs = tmp_path / "runs" / "stage1" / "baseline"
+    assert [(r["seed"], Path(r["run_dir"])) for r in rows] == [
+        (0, runs / "seed0"), (1, runs / "seed1")]  # fmt: skip
+    for r in rows:  # each job ran with its own seed
+        assert json.loads((Path(r["run_dir"]) / "metrics.json").read_text())["test"] == r["test"]
+        assert OmegaConf.load(Path(r["run_dir"]) / "config.yaml").seed == r["seed"]
+    chamfers = [r["test"]["test/chamfer_cm"] for r in rows]
+    assert chamfers[0] != chamfers[1]  # other seeds, other weights
+    (summary,) = json.loads((out / "ablations_summary.json").read_text())
+    assert summary["seeds"] == [0, 1] and summary["done"] == 2
+    assert summary["mean"]["test/chamfer_cm"] == pytest.approx(sum(chamfers) / 2)
+    assert summary["std"]["test/chamfer_cm"] == pytest.approx(
+        abs(chamfers[0] - chamfers[1]) / 2**0.5
+    )
+    text = (out / "ablations.md").read_text()
+    cell = f"{summary['mean']['test/chamfer_cm']:.4g} ± {summary['std']['test/chamfer_cm']:.2g}"
+    assert re.search(rf"^\| 1 \| baseline \| - \| 2 \(seeds 0,1\) \| 2 \| .*\| {re.escape(cell)} \|",
+                     text, re.M), text  # fmt: skip
+
+
+def test_summarize_gives_mean_and_sample_std_over_the_finished_runs_only():
+    def row(seed, value, status="done"):
+        return {"stage": 1, "ablation": "no_gate", "seed": seed, "change": "`loss.gate=False`",
+                "status": status, "global_step": 10, "minutes": 1.0,
+                "test": {"test/gs_ap": value} if status == "done" else {}}  # fmt: skip
+
+    (group,) = _script().summarize([row(0, 1.0), row(1, 3.0), row(2, None, "failed or missing")])
+    assert group["seeds"] == [0, 1] and (group["runs"], group["done"]) == (3, 2)
+    assert group["mean"]["test/gs_ap"] == 2.0
+    assert group["std"]["test/gs_ap"] == pytest.approx(2**0.5)
+    (single,) = _script().summarize([row(None, 0.5)])
+    assert single["mean"]["test/gs_ap"] == 0.5 and single["std"]["test/gs_ap"] is None
 
 
 @pytest.mark.slow  # every ablation of both stages, the fine-tune and two re-tests: ~1 min

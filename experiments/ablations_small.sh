@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The ablation table of the README ("Sweeps"), `--size small` of experiments/ablations.py:
+# stage 1 on the default object set with the pipeline's network (N = 512, 750 steps a run,
+# ~6 min each on 2 cores), the two design choices the paper argues for (scale input, Chamfer
+# gate) and the baseline over three seeds, the other stage-1 ablations over one; stage 2 on
+# the pipeline's demo scenes (6 epochs) with the fine-tune. About 2 h on 2 cores; rerunning it
+# resumes every unfinished run and returns at once for finished ones.
+# Needs data/generated/objects/default (`scenegrasp generate objects`) and the pipeline's demo
+# scenes with their embeddings (`scenegrasp pipeline`: data/generated/scenes/demo,
+# outputs/pipeline/embeddings.npz).
+set -euo pipefail
+runs=${RUNS:-outputs/ablations/small}
+out=experiments/results/ablations_small
+embeddings=$(realpath outputs/pipeline/embeddings.npz)
+common=(--size small --runs-dir "$runs" --out "$out" --no-finetune)
+python experiments/ablations.py "${common[@]}" --stage 1 --seeds 0,1,2 \
+  --only baseline,no_scale_input,no_gate || true
+python experiments/ablations.py --size small --runs-dir "$runs" --out "$out" --stage 2 \
+  --set2 "data.embeddings_path=$embeddings" || true
+python experiments/ablations.py "${common[@]}" --stage 1 --seeds 0 \
+  --only theta_chamfer_low,theta_chamfer_high,loss_grasp_x10,loss_6dof_1,top_k_all,top_k_small || true
+python experiments/ablations.py --size small --runs-dir "$runs" --out "$out" --table-only
