@@ -24,8 +24,7 @@ stage1_experiment: pipeline_stage1    # conf/experiment
 stage2_experiment: pipeline_stage2
 test_split: test
 physics: false                        # the pybullet grasp check in eval (minutes more)
-export_onnx: false                    # true: the ONNX export step (needs the onnx extra). Off by default:
-                                      # its torch check refused a pipeline decoder once (approach 9e-4 > 1e-4)
+export_onnx: true                     # the ONNX export step (needs the onnx extra); false skips it
 fresh: false
 skip: []                              # steps not to run, e.g. [objects] for an existing object set
 # extra overrides per step (lists of "key=value" strings)

@@ -33,9 +33,7 @@ def _fake_training(run_dir: Path) -> None:
 
 
 def test_plan_orders_the_steps_and_wires_outputs(tmp_path):
-    cfg = _cfg(
-        tmp_path, "extra.stage2=['trainer.max_epochs=3']", "skip=[objects]", "export_onnx=true"
-    )
+    cfg = _cfg(tmp_path, "extra.stage2=['trainer.max_epochs=3']", "skip=[objects]")
     steps = plan_steps(cfg)
     assert [s.name for s in steps] == ["scenes", "stage1", "embed", "stage2", "predict", "eval",
                                        "frame", "onnx"]  # fmt: skip
@@ -94,8 +92,7 @@ def test_a_step_must_leave_its_output(tmp_path, monkeypatch):
 def test_the_whole_pipeline_on_tiny_data(tiny_object_set, tmp_path):
     """Every step as a child process on the tiny object set (about 2 min on 2 cores)."""
     cfg = _cfg(
-        tmp_path, "skip=[objects]", "export_onnx=true", f"objects_root={tiny_object_set}",
-        "scenes_preset=tiny",
+        tmp_path, "skip=[objects]", f"objects_root={tiny_object_set}", "scenes_preset=tiny",
         f"scenes_root={tmp_path / 'scenes'}", "stage1_experiment=stage1_tiny",
         "stage2_experiment=stage2_tiny",
         _extra("scenes", "scenes.config.intrinsics.height=128", "scenes.config.intrinsics.cy=63.5",

@@ -22,7 +22,12 @@ defaults) and the check: both graphs are run on onnxruntime at the export size a
 other size (and K = 1 and K = 10) and compared with torch. **Tolerance rule**: every output
 must satisfy ``max |onnx - torch| <= atol * max(1, max |torch|)`` (``atol`` = 1e-4): an absolute
 1e-4 for the O(1) outputs of a trained network, relative for the large raw outputs of an
-untrained one, where float32 rounding differences alone exceed 1e-4. A failed check raises
+untrained one, where float32 rounding differences alone exceed 1e-4. The unit ``baseline`` and
+``approach`` directions are judged on their differences times ``min(1, n)``, ``n`` the norm of
+the raw vector each was normalised from (torch side): for a nearly degenerate raw vector (an
+approach almost parallel to the baseline) normalising multiplies the rounding by ``1 / n`` in
+any backend, so its unweighted difference says nothing about the graph; the unweighted one is
+recorded too (``abs_unweighted``). A failed check raises
 :class:`ExportError` and leaves no ``export.json`` (the predictor refuses a folder without it).
 
 The TorchScript-based exporter (``dynamo=False``) is used: it handles the dynamic sizes of this
@@ -44,6 +49,7 @@ import torch
 from torch import Tensor, nn
 
 from scenegrasp.config import ScenegraspError
+from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt_norms
 from scenegrasp.utils.io import write_json_atomic
 
 if TYPE_CHECKING:
@@ -152,16 +158,33 @@ def export_decoder(autoencoder: ShapeGraspAE, path: str | os.PathLike[str],
     return out
 
 
-def max_differences(reference: Sequence[Tensor], got: Sequence[np.ndarray],
-                    names: Sequence[str]) -> dict[str, dict[str, float]]:  # fmt: skip
-    """Per output: ``abs`` = max |got - reference| and ``scale`` = max(1, max |reference|)."""
+def max_differences(
+    reference: Sequence[Tensor],
+    got: Sequence[np.ndarray],
+    names: Sequence[str],
+    conditioning: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, dict[str, float]]:
+    """Per output: ``abs`` = max |got - reference| and ``scale`` = max(1, max |reference|).
+
+    ``conditioning`` maps the name of an output of unit 3-vectors, (..., 3), to the (...,) norms
+    they were normalised from: their differences are weighted by ``min(1, norm)`` (``abs``; the
+    unweighted maximum is kept as ``abs_unweighted``), because normalising a nearly zero vector
+    multiplies float rounding by ``1 / norm`` in any backend.
+    """
+    conditioning = conditioning or {}
     result = {}
     for name, ref, value in zip(names, reference, got, strict=True):
         r = ref.detach().float().cpu().numpy()
         if r.shape != value.shape:
             raise ExportError(f"ONNX output {name} has shape {value.shape}, torch {r.shape}")
-        diff = float(np.abs(value - r).max()) if r.size else 0.0
-        result[name] = {"abs": diff, "scale": max(1.0, float(np.abs(r).max(initial=0.0)))}
+        entry = {"scale": max(1.0, float(np.abs(r).max(initial=0.0)))}
+        diff = np.abs(value - r)
+        entry["abs"] = float(diff.max()) if r.size else 0.0
+        if name in conditioning and r.size:
+            entry["abs_unweighted"] = entry["abs"]
+            weight = np.minimum(1.0, conditioning[name])
+            entry["abs"] = float((diff.max(axis=-1) * weight).max())
+        result[name] = entry
     return result
 
 
@@ -197,9 +220,12 @@ def _verify(predictor: Predictor, directory: Path, sizes: Sequence[tuple[int, in
         scale = 0.05 + 0.3 * torch.rand(k, generator=generator)
         with torch.inference_mode():
             reference = _DecoderGraph(predictor.autoencoder)(embedding, scale)  # type: ignore[arg-type]
+            raw = predictor.autoencoder.decoder.raw(embedding, scale)  # type: ignore[attr-defined]
+            norms = gram_schmidt_norms(raw[..., 4:7], raw[..., 7:10])
         got = decoder_session.run(list(DECODER_OUTPUTS),
                                   {"embedding": embedding.numpy(), "scale": scale.numpy()})  # fmt: skip
-        diffs = max_differences(reference, got, DECODER_OUTPUTS)
+        conditioning = {"baseline": norms[0].numpy(), "approach": norms[1].numpy()}
+        diffs = max_differences(reference, got, DECODER_OUTPUTS, conditioning)
         _check_tolerance(f"shape decoder with K={k}", diffs, atol)
         checks[f"decoder_k{k}"] = diffs
     return checks

@@ -18,7 +18,12 @@ from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.inference.bench_predict import PlantedPeaks, run_bench_predict, synthetic_frame
 from scenegrasp.inference.export_task import run_export
 from scenegrasp.inference.onnx_backend import OnnxExportError, read_manifest
-from scenegrasp.inference.onnx_export import MANIFEST_FILE, ExportError, export_predictor
+from scenegrasp.inference.onnx_export import (
+    MANIFEST_FILE,
+    ExportError,
+    export_predictor,
+    max_differences,
+)
 from scenegrasp.inference.predict_task import run_predict
 from scenegrasp.inference.predictor import Predictor, TrainingCamera
 from scenegrasp.models.scene_net.network import SceneGraspNet, preset_config
@@ -77,6 +82,9 @@ def test_export_writes_graphs_and_a_checked_manifest(exported):
     for check in manifest["checks"].values():
         for diff in check.values():
             assert diff["abs"] <= 1e-4 * diff["scale"]
+    for name in ("baseline", "approach"):  # judged weighted, the unweighted number recorded
+        assert manifest["checks"]["decoder_k10"][name]["abs_unweighted"] >= (
+            manifest["checks"]["decoder_k10"][name]["abs"])  # fmt: skip
     assert manifest["train_camera"] == CAMERA.to_mapping()
     assert manifest["decode"]["heatmap_threshold"] == 0.3
 
@@ -109,6 +117,24 @@ def test_onnx_handles_other_image_sizes(exported):
     rgb, depth, K = synthetic_frame(70, 100)  # padded to 96 x 128, cropped back
     outputs = p.network_outputs(p.prepare(rgb, depth, K))
     assert outputs["heatmap"].shape[-2:] == (70, 100)
+
+
+def test_direction_differences_are_weighted_by_their_conditioning():
+    """An approach normalised from a nearly zero raw vector may differ by 1e-2 between
+    backends and pass; the same difference on a well-conditioned one fails."""
+    ref = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])  # (K=1, N=2, 3)
+    got = ref.numpy().copy()
+    got[0, 0, 1] += 1e-2
+    points = torch.zeros(1, 2, 3)
+    names = ("points", "approach")
+    ill = max_differences([points, ref], [points.numpy(), got], names,
+                          {"approach": np.array([[1e-3, 1.0]])})  # fmt: skip
+    assert ill["approach"]["abs"] == pytest.approx(1e-5)
+    assert ill["approach"]["abs_unweighted"] == pytest.approx(1e-2)
+    well = max_differences([points, ref], [points.numpy(), got], names,
+                           {"approach": np.array([[1.0, 1e-3]])})  # fmt: skip
+    assert well["approach"]["abs"] == pytest.approx(1e-2)
+    assert "abs_unweighted" not in well["points"]
 
 
 def test_failed_check_raises_and_writes_no_manifest(tmp_path):

@@ -9,7 +9,7 @@ import torch
 
 from scenegrasp.config import compose_config
 from scenegrasp.models.bench_decoder import run_bench_decoder
-from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt
+from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt, gram_schmidt_norms
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
 from scenegrasp.utils.bench import BenchRecord
 
@@ -54,6 +54,33 @@ def test_gram_schmidt_gives_unit_perpendicular_directions():
     assert ((a * z2).sum(-1) > 0).all()
     b0, a0 = gram_schmidt(torch.zeros(2, 3), torch.zeros(2, 3))  # degenerate: no NaN
     assert torch.isfinite(b0).all() and torch.isfinite(a0).all()
+
+
+def test_gram_schmidt_norms_are_the_divisors_and_bound_the_direction_error():
+    # analytic: z1 = (3, 0, 0) -> |z1| = 3; z2 = (1, 2, 0) -> residual (0, 2, 0), norm 2
+    n1, n2 = gram_schmidt_norms(torch.tensor([[3.0, 0, 0]]), torch.tensor([[1.0, 2, 0]]))
+    assert n1.tolist() == [3.0] and n2.tolist() == [2.0]
+    # property: a raw perturbation d moves the approach by about d / residual norm
+    gen = torch.Generator().manual_seed(2)
+    z1 = torch.randn(500, 3, generator=gen, dtype=torch.float64)
+    z2 = z1 + torch.randn(500, 3, generator=gen, dtype=torch.float64) * torch.logspace(
+        -4, 0, 500, dtype=torch.float64).unsqueeze(-1)  # from nearly parallel to generic  # fmt: skip
+    d = 1e-7
+    _, a = gram_schmidt(z1, z2, eps=1e-30)
+    _, a_moved = gram_schmidt(z1, z2 + d * torch.randn(500, 3, generator=gen, dtype=torch.float64),
+                              eps=1e-30)  # fmt: skip
+    _, residual = gram_schmidt_norms(z1, z2)
+    error = (a_moved - a).norm(dim=-1)
+    assert (error * residual <= 5 * d).all()  # |N(0, I3) d| < 5 d for all 500 draws
+    assert (error[:50] > 100 * d).all()  # the nearly parallel ones move far more than d
+
+
+def test_raw_outputs_are_the_decoded_ones_before_gram_schmidt(model):
+    embedding, scale = torch.randn(3, 128), _scales(3)
+    raw, out = model.decoder.raw(embedding, scale), model.decode(embedding, scale)
+    assert torch.equal(raw[..., 0:3], out.points) and torch.equal(raw[..., 3], out.grasp_logit)
+    b, a = gram_schmidt(raw[..., 4:7], raw[..., 7:10])
+    assert torch.equal(b, out.baseline) and torch.equal(a, out.approach)
 
 
 def test_decoded_directions_are_unit_and_perpendicular(model):

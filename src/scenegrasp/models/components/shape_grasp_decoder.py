@@ -55,6 +55,17 @@ def gram_schmidt(z1: Tensor, z2: Tensor, eps: float = 1e-8) -> tuple[Tensor, Ten
     return b, a
 
 
+def gram_schmidt_norms(z1: Tensor, z2: Tensor) -> tuple[Tensor, Tensor]:
+    """The norms :func:`gram_schmidt` divides by: ``|z1|`` and ``|z2 - <b, z2> b|``, each (...,).
+
+    They are the conditioning of the two unit directions: an error ``d`` in the raw vectors
+    moves ``b`` by about ``d / |z1|`` and ``a`` by about ``d / |z2 - <b, z2> b|``.
+    """
+    b = F.normalize(z1, dim=-1)
+    residual = z2 - (b * z2).sum(dim=-1, keepdim=True) * b
+    return z1.norm(dim=-1), residual.norm(dim=-1)
+
+
 @dataclass
 class ShapeGraspOutput:
     """What the decoder predicts for B objects of N points each (canonical frame).
@@ -226,14 +237,7 @@ class ShapeGraspDecoder(nn.Module):
         return scale.unsqueeze(-1)
 
     def forward(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
-        check_embedding_and_scale(embedding, scale, self.embedding_dim, self.check_values)
-        x = embedding
-        if self.use_scale:
-            s = self.scale_feature(scale.to(device=embedding.device, dtype=embedding.dtype))
-            x = torch.cat((x, s), dim=-1)
-        for layer in self.hidden:
-            x = F.relu(layer(x))
-        raw = _weight_major_linear(self.out, x).reshape(embedding.shape[0], self.n_points, -1)
+        raw = self.raw(embedding, scale)
         baseline, approach = gram_schmidt(raw[..., 4:7], raw[..., 7:10])
         return ShapeGraspOutput(
             points=raw[..., 0:3],
@@ -243,6 +247,18 @@ class ShapeGraspDecoder(nn.Module):
             approach=approach,
             max_width=self.max_width,
         )
+
+    def raw(self, embedding: Tensor, scale: Tensor) -> Tensor:
+        """(B, E) embeddings and (B,) scales (m) -> (B, N, channels) raw outputs, before the
+        Gram-Schmidt step (channel layout in the module docstring)."""
+        check_embedding_and_scale(embedding, scale, self.embedding_dim, self.check_values)
+        x = embedding
+        if self.use_scale:
+            s = self.scale_feature(scale.to(device=embedding.device, dtype=embedding.dtype))
+            x = torch.cat((x, s), dim=-1)
+        for layer in self.hidden:
+            x = F.relu(layer(x))
+        return _weight_major_linear(self.out, x).reshape(embedding.shape[0], self.n_points, -1)
 
 
 def _weight_major_linear(layer: nn.Linear, x: Tensor) -> Tensor:
