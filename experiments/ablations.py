@@ -28,10 +28,13 @@ experiments/results/scene_net_cost.json):
 
 Sizes (``--size``): ``cpu`` above; ``small`` (experiments/ablations_small.sh, the README's
 table) trains stage 1 with the pipeline's network (N = 512) on the default object set for 3
-epochs of 250 steps (~6 min a run) and stage 2 on the pipeline's demo scenes for 6 epochs;
-``tiny`` (``--tiny``) uses experiment=stage1_tiny / stage2_tiny for one epoch each (seconds per
-job): the test of this script. ``--seeds 0,1,2`` runs every selected ablation once per seed
-(folders ``<name>/seed<k>/``); the table then gives the mean ± sample std over the seeds. Run folders go to ``--runs-dir`` (default ``outputs/ablations/<time>/``),
+epochs of its 225 steps (~8 min a run; at most 250 steps an epoch on a larger set) and stage 2
+on the pipeline's demo scenes for 6 epochs; ``tiny`` (``--tiny``) uses experiment=stage1_tiny /
+stage2_tiny for one epoch each (seconds per job): the test of this script. ``--seeds 0,1,2``
+runs every selected ablation once per seed (folders ``<name>/seed<k>/``); the table then gives
+the mean ± sample std over the seeds.
+
+Run folders go to ``--runs-dir`` (default ``outputs/ablations/<time>/``),
 one per ablation (and seed): ``stage1/<name>/``, ``stage2/<name>/``, ``stage2_finetune/``,
 ``stage2_retest/{baseline,finetune}/``. Running the script again with the same ``--runs-dir``
 resumes every unfinished job from its last checkpoint (finished ones return at once). The table (``--out``, default ``experiments/results/ablations/``) is
@@ -79,7 +82,8 @@ STAGE1 = Stage(
     {
         "cpu": ("experiment=stage1_cpu", "trainer.max_epochs=4", "trainer.max_time=00:00:30:00",
                 "scale_figure.enabled=false"),
-        # the pipeline's network (N = 512) on the default object set: 3 epochs of 250 steps
+        # the pipeline's network (N = 512) on the default object set: 3 epochs (225 steps each on
+        # its 3600 training items; at most 250 on a larger set)
         "small": ("experiment=pipeline_stage1", "data.root=${paths.data_dir}/generated/objects/default",
                   "trainer.max_epochs=3", "+trainer.limit_train_batches=250",
                   "model.scheduler.step_size=300", "trainer.max_time=00:00:20:00",

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The ablation table of the README ("Sweeps"), `--size small` of experiments/ablations.py:
-# stage 1 on the default object set with the pipeline's network (N = 512, 750 steps a run,
-# ~6 min each on 2 cores), the two design choices the paper argues for (scale input, Chamfer
+# stage 1 on the default object set with the pipeline's network (N = 512, 675 steps a run,
+# ~8 min each on 2 cores), the two design choices the paper argues for (scale input, Chamfer
 # gate) and the baseline over three seeds, the other stage-1 ablations over one; stage 2 on
 # the pipeline's demo scenes (6 epochs) with the fine-tune. About 2 h on 2 cores; rerunning it
 # resumes every unfinished run and returns at once for finished ones.
