@@ -15,3 +15,6 @@ lr_monitor:
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar
   refresh_rate: 10
+checkpoint_on_signal:        # a preemption signal: last.ckpt after the current batch, then submitit requeues
+  _target_: scenegrasp.training.callbacks.CheckpointOnSignal
+  signals: [SIGUSR2]         # what submitit asks SLURM to send (conf/hydra/launcher/slurm.yaml)

@@ -23,11 +23,16 @@
 #    job (same job number, same pickled sweep config, timestamps included), and requeues it
 #    (scontrol requeue: same job id). Preemptions are requeued without limit, time-outs at most
 #    max_num_timeout times.
+#    Before that, the CheckpointOnSignal callback (callbacks/default.yaml, signals [SIGUSR2])
+#    writes checkpoints/last.ckpt at the end of the current training batch and only then hands
+#    the signal to submitit's handler: a job loses at most the batch in flight. (Without the
+#    callback, callbacks.checkpoint_on_signal=null, it loses the steps since its last
+#    validation.)
 # 2. The requeued job composes the same run folder, and the task starts with ckpt_path=last
 #    (the default): it finds <run folder>/checkpoints/last.ckpt and resumes from it (optimiser,
 #    LR schedule, step count; CSV rows logged after the checkpoint are dropped, TensorBoard
-#    purged after it, the W&B run continued). A job loses the steps since its last checkpoint,
-#    written after every validation: lower trainer.val_check_interval to lose less.
+#    purged after it, the W&B run continued). A mid-epoch checkpoint draws the rest of its
+#    epoch afresh (a plain DataLoader cannot restore its position; Lightning warns).
 # 3. Lightning's own SLURM auto-requeue (SLURMEnvironment, on SIGUSR1) stays inert: submitit
 #    owns the requeue signal (USR2), and only one of the two should requeue a job.
 # Resubmitting a whole sweep (hydra.sweep.dir=<its folder>, the same overrides) resumes every

@@ -219,6 +219,70 @@ def test_run_killed_mid_epoch_resumes_to_the_same_steps_and_logs(
     assert resumed == full
 
 
+def test_preemption_signal_checkpoints_the_step_then_ends_the_run_and_it_resumes(
+    trained, object_root, tmp_path, monkeypatch
+):
+    """SIGUSR2 (SLURM's warning before a preemption) at the start of step 2, epoch 2's first:
+    the default callbacks write last.ckpt after that batch (step 3, where the kill test's
+    last.ckpt is from step 2), then the signal's default action ends the process. The same
+    command resumes from step 3 to the uninterrupted run's end, each (step, key) logged once."""
+    import signal
+    import subprocess
+    import sys
+
+    monkeypatch.chdir(tmp_path)
+    run_dir = tmp_path / "run"
+    base = ["train", "shapegrasp", "experiment=stage1_tiny", "trainer=cpu",
+            f"data.root={object_root}", "scale_figure.enabled=false", f"hydra.run.dir={run_dir}"]  # fmt: skip
+    usr2 = ["+callbacks.usr2._target_=scenegrasp.training.callbacks.FailAtStep",
+            "+callbacks.usr2.step=2", "+callbacks.usr2.mode=usr2"]  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "scenegrasp.cli", *base, *usr2], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == -signal.SIGUSR2, proc.stderr[-2000:]
+    assert "signal received: wrote" in proc.stderr
+    assert not (run_dir / "metrics.json").exists()
+    assert not list((run_dir / "checkpoints").glob("*.partial"))
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == TINY_STEPS_PER_EPOCH + 1
+
+    assert cli.main(base) == 0
+    summary = json.loads((run_dir / "metrics.json").read_text())
+    assert summary["resumed_from"] == "checkpoints/last.ckpt"
+    assert summary["global_step"] == trained["summary"]["global_step"]
+    resumed, full = _logged(_csv_rows(run_dir)), _logged(_csv_rows(trained["run_dir"]))
+    assert not [k for k, n in resumed.items() if n > 1 and k[1] != "epoch"]
+    assert resumed == full
+
+
+def test_checkpoint_on_signal_hands_the_signal_to_the_previous_handler(object_root, tmp_path):
+    """In-process, as under submitit: the handler installed before fitting (here one that
+    raises, as submitit's requeue-and-exit would end the run) is called once last.ckpt is
+    written, and the handlers are restored afterwards."""
+    import signal
+
+    calls = []
+
+    class Requeued(Exception):
+        pass
+
+    def submitit_like(signum, frame):
+        ckpt = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+        calls.append((signum, ckpt["global_step"]))
+        raise Requeued
+
+    before = signal.signal(signal.SIGUSR2, submitit_like)
+    try:
+        cfg = _cfg(tmp_path / "run", object_root, "trainer.max_epochs=2",
+                   "+callbacks.usr2._target_=scenegrasp.training.callbacks.FailAtStep",
+                   "+callbacks.usr2.step=1", "+callbacks.usr2.mode=usr2")  # fmt: skip
+        with pytest.raises(Requeued):
+            train_shapegrasp(cfg)
+        assert calls == [(signal.SIGUSR2, 2)]  # once, after the checkpoint of step 2
+        assert signal.getsignal(signal.SIGUSR2) is submitit_like  # restored
+    finally:
+        signal.signal(signal.SIGUSR2, before)
+
+
 def test_ckpt_path_resolution(tmp_path):
     assert resolve_ckpt_path(None, tmp_path) is None
     assert resolve_ckpt_path("last", tmp_path) is None  # nothing to resume: start afresh
