@@ -5,6 +5,7 @@
 #   scenegrasp eval predictions=<predictions.npz> root=data/generated/scenes/default split=test
 #   scenegrasp eval predictions=oracle oracle.rotation_deg=5      # perturbed ground truth
 #   scenegrasp eval predictions=<file> root=<NOCS> split=Real/test flavour=real pose.legacy_iou=true
+#   scenegrasp eval predictions=<file> root=<root> split=test track_run=<stage-2 run folder>
 defaults:
   - paths: default
   - hydra: default
@@ -21,6 +22,15 @@ obj_models: null           # null: <root>/obj_models
 max_frames: null
 min_visible_pixels: 1      # GT objects with fewer visible pixels are not counted
 out_dir: null              # null: the run folder
+# A training run folder (one with config.yaml, as written by `scenegrasp train ...`): the tables,
+# the two plots and the headline metrics are also logged, under eval/<split>, to that run's
+# trackers (its own `logger` config): W&B continues the same run (same id, resume="allow",
+# offline unless that config says otherwise), TensorBoard writes into the run's TensorBoard
+# folder (its latest version_*), CSV gets nothing (this folder holds the CSV / Markdown tables).
+# A folder without config.yaml is an error (raised before evaluating). W&B offline: the eval
+# is a second offline-run folder with the same run id beside the training one (wandb offline
+# cannot append to a run); online it continues the run.
+track_run: null
 
 pose:                      # scenegrasp.evaluation.pose.PoseEvalConfig
   legacy_iou: false        # true: the public NOCS/DeformNet IoU (to compare with published numbers)

@@ -3,6 +3,9 @@
 # Logged: the resolved config (as the run config and the file config.yaml), every metric, after
 # the test the scale figure (figures/scale_figure), the test table per category (tables/test)
 # and run/* summary keys. A task that raises finishes the run with exit code 1 (failed).
+# `scenegrasp eval ... track_run=<run dir>` continues the run (same id) with the eval's Tables
+# I-III (eval/<split>/table_*), its plots (eval/<split>/pose_map, success_coverage) and metrics
+# (eval/<split>/* summary keys).
 # offline: null follows $WANDB_MODE (online / offline / disabled; offline when unset);
 # logger.wandb.offline=false logs live. A resumed run continues the same W&B run: the id is
 # derived from the run folder unless `id` is set.

@@ -15,6 +15,11 @@ pybullet check of the top predicted grasps of the first ``physics.max_frames`` f
 Written to ``out_dir`` (default: the run folder): ``metrics.json`` (everything, including the
 missing frames), ``table_pose``, ``table_shape``, ``table_grasps`` (``.md`` and ``.csv``, ours beside
 the paper's), ``tables.md``, ``pose_map.png`` and ``success_coverage.png``.
+
+``track_run=<training run folder>`` also logs the three tables, the two plots and the numeric
+metrics under ``eval/<split>`` to that run's W&B / TensorBoard trackers (those of its saved
+``config.yaml``; :func:`~scenegrasp.training.tracking.log_eval_to_run`). The folder is checked
+before anything is evaluated.
 """
 
 from __future__ import annotations
@@ -193,7 +198,15 @@ def _no_grasps() -> Any:
 
 
 def run_eval(cfg: DictConfig) -> Path:
-    """The ``eval`` task: :func:`evaluate_split`, then tables, plots and ``metrics.json``."""
+    """The ``eval`` task: :func:`evaluate_split`, then tables, plots and ``metrics.json``.
+
+    With ``track_run`` set, they are also logged to that training run's trackers (see the
+    module docstring); a folder without ``config.yaml`` is a :class:`ConfigError` raised before
+    evaluating.
+
+    Returns:
+        The folder written to (``out_dir``, default the run folder).
+    """
     from scenegrasp.evaluation.report import (
         grasp_table,
         pose_table,
@@ -201,6 +214,11 @@ def run_eval(cfg: DictConfig) -> Path:
         write_plots,
         write_tables,
     )
+    from scenegrasp.training.tracking import log_eval_to_run, run_logger_config
+
+    track_run = Path(str(cfg.track_run)) if cfg.get("track_run") else None
+    if track_run is not None:
+        run_logger_config(track_run)  # fail fast: a typo must not wait for the evaluation
 
     result = evaluate_split(cfg)
     out_dir = Path(str(cfg.get("out_dir") or cfg.paths.output_dir))
@@ -216,7 +234,11 @@ def run_eval(cfg: DictConfig) -> Path:
             f"({result['frames']} frames, {len(result['missing_frames'])} missing)\n\n"
             "Paper rows: NOCS REAL-test (REFERENCE section 8), for orientation only.\n\n")  # fmt: skip
     write_tables(out_dir, tables, note)
-    write_plots(out_dir, result["pose"], curve)
+    plots = write_plots(out_dir, result["pose"], curve)
     write_json_atomic(out_dir / "metrics.json", to_jsonable(result, nonfinite_to_text=True))
     log.info("tables and plots in %s (%.1f s)", out_dir, result["seconds"])
+    if track_run is not None:
+        kinds = log_eval_to_run(track_run, tables, plots, result, prefix=f"eval/{result['split']}")
+        if kinds:
+            log.info("tables, plots and metrics logged to %s of %s", ", ".join(kinds), track_run)
     return out_dir

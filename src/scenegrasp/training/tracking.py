@@ -14,32 +14,60 @@ is done, on rank 0:
 The CSV logger needs none of this: ``config.yaml``, ``metrics.json`` and the figure are files of
 the run folder already.
 
+:func:`log_eval_to_run` sends an evaluation (``scenegrasp eval ... track_run=<run folder>``) to
+the trackers of the training run it evaluates, built from that run's saved ``config.yaml``
+(its ``logger`` node):
+
+* W&B continues the same run (:func:`wandb_run_id`, ``resume="allow"``; offline as
+  :func:`wandb_offline` says): the tables as W&B tables ``<prefix>/<table>`` (``**`` bold
+  stripped), the plots as images ``<prefix>/<plot stem>``, the numeric metrics as summary
+  entries ``<prefix>/<key>`` (nested keys joined by ``/``);
+* TensorBoard writes into the run's log folder (its latest ``version_*`` when the logger's
+  ``version`` is null): the tables as Markdown text entries, the plots as images, the metrics
+  as scalars, at the run's last global step;
+* CSV gets nothing (the eval folder holds the tables as CSV and Markdown already).
+
+:func:`build_loggers <scenegrasp.training.train.build_loggers>` and :func:`log_eval_to_run`
+share :func:`wandb_overrides`, so the W&B run id is derived from the run folder in one place.
+
 :func:`finish_wandb` closes the W&B run with the exit code of the task (1 when it raised), so
 that a crashed job is recorded as failed and the next job of an in-process sweep starts a run
-of its own. :func:`read_wandb_history` reads the history rows of an offline run's ``.wandb``
-file without wandb (a LevelDB-style log of protobuf records), for tests and scripts.
+of its own. :func:`read_wandb_history` reads the history rows, summary and run id of an offline
+run's ``.wandb`` file without wandb (a LevelDB-style log of protobuf records), for tests and
+scripts.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
+import numbers
+import os
 import shutil
 import struct
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from scenegrasp.config import ConfigError
+from scenegrasp.utils.io import stable_hash
 from scenegrasp.utils.markdown import markdown_table
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "finish_wandb",
+    "flat_scalars",
+    "log_eval_to_run",
     "log_run_outputs",
     "metrics_table",
     "read_wandb_history",
+    "run_logger_config",
+    "wandb_offline",
+    "wandb_overrides",
     "wandb_records",
+    "wandb_run_id",
 ]
 
 
@@ -50,6 +78,39 @@ def _kind(logger: Any) -> str:
     if "TensorBoard" in name:
         return "tensorboard"
     return "other"
+
+
+# --------------------------------------------------------------------------------------------
+# Logger construction shared by the training run and the evaluation logged to it
+# --------------------------------------------------------------------------------------------
+
+
+def wandb_run_id(run_dir: Path) -> str:
+    """The W&B run id of a run folder: ``sg-`` and a hash of its resolved path.
+
+    A resumed training run and an evaluation logged to the run (``track_run``) find the same
+    id, so they continue the same W&B run.
+    """
+    return f"sg-{stable_hash(str(Path(run_dir).resolve()), 12)}"
+
+
+def wandb_offline(value: Any) -> bool:
+    """``logger.wandb.offline``: ``null`` follows ``$WANDB_MODE`` (offline when unset)."""
+    if value is not None:
+        return bool(value)
+    return os.environ.get("WANDB_MODE", "offline").strip().lower() in ("offline", "dryrun")
+
+
+def wandb_overrides(lg_cfg: Mapping[str, Any], run_dir: Path) -> dict[str, Any]:
+    """What is added to a ``logger.wandb`` node when it is instantiated for ``run_dir``.
+
+    ``offline`` (:func:`wandb_offline`) and, unless the node sets ``id`` or ``version``, the
+    run id of the folder (:func:`wandb_run_id`).
+    """
+    extra: dict[str, Any] = {"offline": wandb_offline(lg_cfg.get("offline"))}
+    if not lg_cfg.get("id") and not lg_cfg.get("version"):
+        extra["id"] = wandb_run_id(run_dir)
+    return extra
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,6 +247,208 @@ def finish_wandb(loggers: Sequence[Any], exit_code: int = 0) -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# Logging an evaluation to the training run it evaluates
+# --------------------------------------------------------------------------------------------
+
+
+def run_logger_config(run_dir: Path) -> dict[str, dict[str, Any]]:
+    """The ``logger.<name>`` nodes (those with a ``_target_``) of a run folder's ``config.yaml``.
+
+    A ``save_dir`` inside the run's saved ``paths.output_dir`` is moved into ``run_dir``, so a
+    run folder that was copied or moved elsewhere still logs into itself.
+
+    Raises:
+        ConfigError: ``run_dir`` has no ``config.yaml`` (it is not a folder written by
+            ``scenegrasp train ...``), or that file is not a mapping.
+    """
+    from omegaconf import OmegaConf
+
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise ConfigError(
+            f"track_run={run_dir}: no {path} (expected a training run folder, as written by "
+            "`scenegrasp train ...`)"
+        )
+    config = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    if not isinstance(config, dict):
+        raise ConfigError(f"{path}: not a mapping")
+    old_root = (config.get("paths") or {}).get("output_dir")
+    nodes: dict[str, dict[str, Any]] = {}
+    for name, node in (config.get("logger") or {}).items():
+        if isinstance(node, dict) and "_target_" in node:
+            if old_root and node.get("save_dir"):
+                node["save_dir"] = _moved(str(node["save_dir"]), str(old_root), Path(run_dir))
+            nodes[str(name)] = node
+    return nodes
+
+
+def _moved(path: str, old_root: str, new_root: Path) -> str:
+    """``path`` with its prefix ``old_root`` replaced by ``new_root`` (unchanged when outside)."""
+    try:
+        return str(new_root / Path(path).relative_to(old_root))
+    except ValueError:
+        return path
+
+
+def flat_scalars(metrics: Mapping[str, Any], sep: str = "/") -> dict[str, int | float]:
+    """The finite numeric leaves of nested ``metrics``, keys joined by ``sep``.
+
+    Lists, strings, ``None``, bools and NaN / infinite values are left out; NumPy scalars become
+    Python numbers.
+    """
+    import numpy as np
+
+    out: dict[str, int | float] = {}
+
+    def walk(key: str, value: Any) -> None:
+        if isinstance(value, Mapping):
+            for k, v in value.items():
+                walk(f"{key}{sep}{k}" if key else str(k), v)
+        elif isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+            number = value.item() if isinstance(value, np.generic) else value
+            if isinstance(number, (int, float)) and math.isfinite(number):
+                out[key] = number
+
+    walk("", metrics)
+    return out
+
+
+def _node_kind(lg_cfg: Mapping[str, Any]) -> str:
+    target = str(lg_cfg.get("_target_", ""))
+    if target.endswith("WandbLogger"):
+        return "wandb"
+    if target.endswith("TensorBoardLogger"):
+        return "tensorboard"
+    return "other"
+
+
+def _run_step(run_dir: Path) -> int:
+    """The training run's last global step (its ``metrics.json``), 0 when unknown."""
+    try:
+        return int(json.loads((run_dir / "metrics.json").read_text()).get("global_step") or 0)
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0
+
+
+def _plain(cell: Any) -> Any:
+    """A table cell without Markdown bold (``**``)."""
+    return cell.replace("**", "") if isinstance(cell, str) else cell
+
+
+def _tensorboard_version(lg_cfg: Mapping[str, Any]) -> Any:
+    """The node's ``version``; when null, the latest ``version_N`` of its log root (None: none)."""
+    version = lg_cfg.get("version")
+    if version is not None:
+        return version
+    name = lg_cfg.get("name", "lightning_logs") or ""  # Lightning's default name
+    root = Path(str(lg_cfg.get("save_dir") or ".")) / str(name)
+    found = [int(p.name[8:]) for p in root.glob("version_*") if p.is_dir() and p.name[8:].isdigit()]
+    return max(found) if found else None
+
+
+def _log_eval_wandb(
+    lg_cfg: Mapping[str, Any],
+    run_dir: Path,
+    tables: Mapping[str, tuple[list[str], list[list[Any]]]],
+    pictures: Sequence[Path],
+    scalars: Mapping[str, int | float],
+    prefix: str,
+    step: int,
+) -> None:
+    """Continue the run's W&B run: tables and images (``trainer/global_step`` = ``step``),
+    summary entries; then finish it."""
+    from hydra.utils import instantiate
+
+    logger = instantiate(dict(lg_cfg), **wandb_overrides(lg_cfg, run_dir), resume="allow")
+    try:
+        for name, (headers, rows) in tables.items():
+            logger.log_table(key=f"{prefix}/{name}", columns=[_plain(h) for h in headers],
+                             data=[[_plain(c) for c in row] for row in rows], step=step)  # fmt: skip
+        for path in pictures:
+            logger.log_image(key=f"{prefix}/{path.stem}", images=[str(path)], step=step)
+        logger.experiment.summary.update({f"{prefix}/{k}": v for k, v in scalars.items()})
+    finally:
+        finish_wandb([logger], exit_code=0)  # the training run did not fail
+
+
+def _log_eval_tensorboard(
+    lg_cfg: Mapping[str, Any],
+    tables: Mapping[str, tuple[list[str], list[list[Any]]]],
+    pictures: Sequence[Path],
+    scalars: Mapping[str, int | float],
+    prefix: str,
+    step: int,
+) -> None:
+    """Write into the run's TensorBoard folder: Markdown texts, images, scalars at ``step``."""
+    from hydra.utils import instantiate
+
+    logger = instantiate(dict(lg_cfg), version=_tensorboard_version(lg_cfg))
+    writer = logger.experiment
+    try:
+        for name, (headers, rows) in tables.items():
+            writer.add_text(f"{prefix}/{name}", markdown_table(headers, rows), step)
+        for path in pictures:
+            writer.add_image(f"{prefix}/{path.stem}", _png_hwc(path), step, dataformats="HWC")
+        for key, value in scalars.items():
+            writer.add_scalar(f"{prefix}/{key}", value, step)
+    finally:
+        writer.flush()
+        writer.close()
+
+
+def log_eval_to_run(
+    run_dir: Path,
+    tables: Mapping[str, tuple[list[str], list[list[Any]]]],
+    figures: Sequence[Path],
+    metrics: Mapping[str, Any],
+    prefix: str,
+) -> list[str]:
+    """Log an evaluation to the trackers of the training run in ``run_dir``; the kinds logged to.
+
+    The trackers are those of the run's saved ``config.yaml`` (:func:`run_logger_config`).
+    Logged under ``prefix`` (e.g. ``eval/test``): each of ``tables`` (``{name: (headers,
+    rows)}``; W&B: a table ``<prefix>/<name>``, ``**`` stripped; TensorBoard: its Markdown as
+    text), each existing file of ``figures`` (an image ``<prefix>/<stem>``) and the numeric
+    leaves of ``metrics`` (:func:`flat_scalars`; W&B: summary entries ``<prefix>/<key>``;
+    TensorBoard: scalars), at the run's last global step (its ``metrics.json``). W&B continues the run's own run
+    (:func:`wandb_run_id`, ``resume="allow"``) and is finished afterwards; TensorBoard writes
+    into the run's latest log folder. CSV loggers get nothing. A tracker that fails is a
+    warning; a run with no W&B or TensorBoard logger is a warning too.
+
+    Returns:
+        The tracker kinds logged to, in config order (``"wandb"``, ``"tensorboard"``).
+
+    Raises:
+        ConfigError: ``run_dir`` has no ``config.yaml``.
+    """
+    run_dir = Path(run_dir)
+    nodes = run_logger_config(run_dir)
+    trackers = [(n, c, _node_kind(c)) for n, c in nodes.items() if _node_kind(c) != "other"]
+    if not trackers:
+        log.warning("track_run=%s: its config has no W&B or TensorBoard logger (%s): nothing "
+                    "logged", run_dir, ", ".join(nodes) or "no logger")  # fmt: skip
+        return []
+    pictures = [Path(p) for p in figures if Path(p).is_file()]
+    scalars = flat_scalars(metrics)
+    step = _run_step(run_dir)
+    logged: list[str] = []
+    for name, lg_cfg, kind in trackers:
+        try:
+            if kind == "wandb":
+                _log_eval_wandb(lg_cfg, run_dir, tables, pictures, scalars, prefix, step)
+            else:
+                _log_eval_tensorboard(lg_cfg, tables, pictures, scalars, prefix, step)
+        except Exception as exc:
+            log.warning("%s (logger.%s of %s): evaluation not logged: %s: %s", kind, name,
+                        run_dir, type(exc).__name__, exc)  # fmt: skip
+            continue
+        logged.append(kind)
+    if not logged:
+        log.warning("track_run=%s: every tracker failed: nothing logged", run_dir)
+    return logged
+
+
+# --------------------------------------------------------------------------------------------
 # Reading an offline run
 # --------------------------------------------------------------------------------------------
 
@@ -239,7 +502,9 @@ def read_wandb_history(run_path: str | Path) -> dict[str, Any]:
 
     Returns:
         ``{"history": [{key: value, ...}, ...], "config_keys": [...], "files": [...],
-        "exit_code": int | None}``; values are decoded from JSON, nested keys joined by ``/``.
+        "summary": {key: value}, "run_id": str | None, "exit_code": int | None}``; values are
+        decoded from JSON, nested keys joined by ``/``; ``summary`` holds the explicit summary
+        updates (``run.summary.update``), the last value of each key.
     """
     path = Path(run_path)
     if path.is_dir():
@@ -250,10 +515,17 @@ def read_wandb_history(run_path: str | Path) -> dict[str, Any]:
     history: list[dict[str, Any]] = []
     config_keys: list[str] = []
     files: list[str] = []
+    summary: dict[str, Any] = {}
+    run_id: str | None = None
     exit_code: int | None = None
     for record in wandb_records(path):
         kind = record.WhichOneof("record_type")
-        if kind == "history":
+        if kind == "run":
+            run_id = record.run.run_id or run_id
+        elif kind == "summary":
+            summary.update({(i.key or "/".join(i.nested_key)): json.loads(i.value_json)
+                            for i in record.summary.update})  # fmt: skip
+        elif kind == "history":
             history.append(
                 {(i.key or "/".join(i.nested_key)): json.loads(i.value_json)
                  for i in record.history.item}
@@ -264,4 +536,5 @@ def read_wandb_history(run_path: str | Path) -> dict[str, Any]:
             files += [f.path for f in record.files.files]
         elif kind == "exit":
             exit_code = int(record.exit.exit_code)
-    return {"history": history, "config_keys": config_keys, "files": files, "exit_code": exit_code}
+    return {"history": history, "config_keys": config_keys, "files": files, "summary": summary,
+            "run_id": run_id, "exit_code": exit_code}  # fmt: skip

@@ -59,13 +59,8 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import ConfigError
-from scenegrasp.training.tracking import finish_wandb, log_run_outputs
-from scenegrasp.utils.io import (
-    resolved_container,
-    stable_hash,
-    write_json_atomic,
-    write_resolved_config,
-)
+from scenegrasp.training.tracking import finish_wandb, log_run_outputs, wandb_overrides
+from scenegrasp.utils.io import resolved_container, write_json_atomic, write_resolved_config
 
 log = logging.getLogger(__name__)
 
@@ -188,13 +183,6 @@ def check_resume(
 # --------------------------------------------------------------------------------------------
 
 
-def _wandb_offline(value: Any) -> bool:
-    """``logger.wandb.offline``: ``null`` follows ``$WANDB_MODE`` (offline when unset)."""
-    if value is not None:
-        return bool(value)
-    return os.environ.get("WANDB_MODE", "offline").strip().lower() in ("offline", "dryrun")
-
-
 def build_loggers(node: Any, run_dir: Path, resume_step: int | None) -> list[Any]:
     """Instantiate every ``logger.<name>`` that has a ``_target_`` (a null entry is skipped)."""
     from hydra.utils import instantiate
@@ -205,10 +193,8 @@ def build_loggers(node: Any, run_dir: Path, resume_step: int | None) -> list[Any
             continue
         target = str(lg_cfg["_target_"])
         extra: dict[str, Any] = {}
-        if target.endswith("WandbLogger"):
-            extra["offline"] = _wandb_offline(lg_cfg.get("offline"))
-            if not lg_cfg.get("id") and not lg_cfg.get("version"):
-                extra["id"] = f"sg-{stable_hash(str(run_dir.resolve()), 12)}"  # resumes continue it
+        if target.endswith("WandbLogger"):  # offline, and the run folder's id: resumes continue it
+            extra.update(wandb_overrides(lg_cfg, run_dir))
         elif target.endswith("TensorBoardLogger") and resume_step is not None:
             extra["purge_step"] = resume_step
         logger = instantiate(lg_cfg, **extra)
