@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -28,3 +29,19 @@ def clean_run_env(monkeypatch, restore_logging) -> Iterator[None]:
     for var in ("SCENEGRASP_ROOT", "WANDB_MODE", "WANDB_DIR"):
         monkeypatch.delenv(var, raising=False)
     yield
+
+
+def _point_wandb_offline_at(monkeypatch: pytest.MonkeyPatch, home: Path) -> None:
+    """W&B's own folders into ``home``, quiet, offline (no WANDB_MODE from outside)."""
+    for var in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR"):
+        monkeypatch.setenv(var, str(home))
+    for var in ("WANDB_MODE", "WANDB_DIR", "SCENEGRASP_ROOT"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("WANDB_SILENT", "true")
+
+
+@pytest.fixture(scope="session")
+def wandb_offline_env() -> Callable[[pytest.MonkeyPatch, Path], None]:
+    """``(monkeypatch, home)``: point W&B's folders at ``home``, quiet and offline (a function,
+    so that module-scoped fixtures can use it with their own ``MonkeyPatch.context()``)."""
+    return _point_wandb_offline_at

@@ -47,6 +47,7 @@ import os
 import shutil
 import struct
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -346,50 +347,49 @@ def _tensorboard_version(lg_cfg: Mapping[str, Any]) -> Any:
     return max(found) if found else None
 
 
-def _log_eval_wandb(
-    lg_cfg: Mapping[str, Any],
-    run_dir: Path,
-    tables: Mapping[str, tuple[list[str], list[list[Any]]]],
-    pictures: Sequence[Path],
-    scalars: Mapping[str, int | float],
-    prefix: str,
-    step: int,
-) -> None:
-    """Continue the run's W&B run: tables and images (``trainer/global_step`` = ``step``),
-    summary entries; then finish it."""
+@dataclass(frozen=True)
+class _EvalRecord:
+    """What an evaluation logs to a run: tables ``{name: (headers, rows)}``, existing picture
+    files, flat numeric metrics, the key prefix (``eval/<split>``) and the run's last step."""
+
+    tables: Mapping[str, tuple[list[str], list[list[Any]]]]
+    pictures: Sequence[Path]
+    scalars: Mapping[str, int | float]
+    prefix: str
+    step: int
+
+
+def _log_eval_wandb(lg_cfg: Mapping[str, Any], run_dir: Path, record: _EvalRecord) -> None:
+    """Continue the run's W&B run: tables and images (``trainer/global_step`` = the run's
+    step), summary entries; then finish it."""
     from hydra.utils import instantiate
 
     logger = instantiate(dict(lg_cfg), **wandb_overrides(lg_cfg, run_dir), resume="allow")
+    prefix, step = record.prefix, record.step
     try:
-        for name, (headers, rows) in tables.items():
+        for name, (headers, rows) in record.tables.items():
             logger.log_table(key=f"{prefix}/{name}", columns=[_plain(h) for h in headers],
                              data=[[_plain(c) for c in row] for row in rows], step=step)  # fmt: skip
-        for path in pictures:
+        for path in record.pictures:
             logger.log_image(key=f"{prefix}/{path.stem}", images=[str(path)], step=step)
-        logger.experiment.summary.update({f"{prefix}/{k}": v for k, v in scalars.items()})
+        logger.experiment.summary.update({f"{prefix}/{k}": v for k, v in record.scalars.items()})
     finally:
         finish_wandb([logger], exit_code=0)  # the training run did not fail
 
 
-def _log_eval_tensorboard(
-    lg_cfg: Mapping[str, Any],
-    tables: Mapping[str, tuple[list[str], list[list[Any]]]],
-    pictures: Sequence[Path],
-    scalars: Mapping[str, int | float],
-    prefix: str,
-    step: int,
-) -> None:
-    """Write into the run's TensorBoard folder: Markdown texts, images, scalars at ``step``."""
+def _log_eval_tensorboard(lg_cfg: Mapping[str, Any], record: _EvalRecord) -> None:
+    """Write into the run's TensorBoard folder: Markdown texts, images, scalars at its step."""
     from hydra.utils import instantiate
 
     logger = instantiate(dict(lg_cfg), version=_tensorboard_version(lg_cfg))
     writer = logger.experiment
+    prefix, step = record.prefix, record.step
     try:
-        for name, (headers, rows) in tables.items():
+        for name, (headers, rows) in record.tables.items():
             writer.add_text(f"{prefix}/{name}", markdown_table(headers, rows), step)
-        for path in pictures:
+        for path in record.pictures:
             writer.add_image(f"{prefix}/{path.stem}", _png_hwc(path), step, dataformats="HWC")
-        for key, value in scalars.items():
+        for key, value in record.scalars.items():
             writer.add_scalar(f"{prefix}/{key}", value, step)
     finally:
         writer.flush()
@@ -429,15 +429,14 @@ def log_eval_to_run(
                     "logged", run_dir, ", ".join(nodes) or "no logger")  # fmt: skip
         return []
     pictures = [Path(p) for p in figures if Path(p).is_file()]
-    scalars = flat_scalars(metrics)
-    step = _run_step(run_dir)
+    record = _EvalRecord(tables, pictures, flat_scalars(metrics), prefix, _run_step(run_dir))
     logged: list[str] = []
     for name, lg_cfg, kind in trackers:
         try:
             if kind == "wandb":
-                _log_eval_wandb(lg_cfg, run_dir, tables, pictures, scalars, prefix, step)
+                _log_eval_wandb(lg_cfg, run_dir, record)
             else:
-                _log_eval_tensorboard(lg_cfg, tables, pictures, scalars, prefix, step)
+                _log_eval_tensorboard(lg_cfg, record)
         except Exception as exc:
             log.warning("%s (logger.%s of %s): evaluation not logged: %s: %s", kind, name,
                         run_dir, type(exc).__name__, exc)  # fmt: skip

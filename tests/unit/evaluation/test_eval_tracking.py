@@ -35,15 +35,6 @@ pytestmark = pytest.mark.usefixtures("clean_run_env")
 TABLES = ("table_pose", "table_shape", "table_grasps")
 
 
-def _wandb_env(monkeypatch: pytest.MonkeyPatch, home: Path) -> None:
-    """W&B's own folders into ``home``, quiet, offline (no WANDB_MODE from outside)."""
-    for var in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR"):
-        monkeypatch.setenv(var, str(home))
-    for var in ("WANDB_MODE", "WANDB_DIR", "SCENEGRASP_ROOT"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("WANDB_SILENT", "true")
-
-
 def _training_run(run_dir: Path, *overrides: str, global_step: int = 7) -> Path:
     """A run folder as ``scenegrasp train`` leaves it: config.yaml, metrics.json, tracker logs."""
     cfg = compose_config("train_shapegrasp", list(overrides), output_dir=run_dir)
@@ -74,11 +65,11 @@ def scene_root(make_scene_root):
 
 
 @pytest.fixture(scope="module")
-def tracked(scene_root, tmp_path_factory) -> dict:
+def tracked(scene_root, tmp_path_factory, wandb_offline_env) -> dict:
     """A W&B + TensorBoard + CSV training run, then an oracle eval logged to it."""
     tmp = tmp_path_factory.mktemp("eval_tracking")
     with pytest.MonkeyPatch.context() as monkeypatch:
-        _wandb_env(monkeypatch, tmp / "wandb_home")
+        wandb_offline_env(monkeypatch, tmp / "wandb_home")
         run_dir = _training_run(tmp / "run", "logger=many", "logger.tensorboard.version=null")
         first = sorted((run_dir / "wandb").glob("offline-run-*"))
         out = run_eval(_eval_cfg(tmp, scene_root, f"track_run={run_dir}"))

@@ -23,18 +23,9 @@ from scenegrasp.utils.markdown import markdown_table
 pytestmark = pytest.mark.usefixtures("clean_run_env")
 
 
-def _wandb_env(monkeypatch: pytest.MonkeyPatch, home: Path) -> None:
-    """W&B's own folders into ``home``, quiet, offline (no WANDB_MODE from outside)."""
-    for var in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR"):
-        monkeypatch.setenv(var, str(home))
-    for var in ("WANDB_MODE", "WANDB_DIR", "SCENEGRASP_ROOT"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("WANDB_SILENT", "true")
-
-
 @pytest.fixture
-def wandb_home(tmp_path, monkeypatch) -> None:
-    _wandb_env(monkeypatch, tmp_path / "wandb_home")
+def wandb_home(tmp_path, monkeypatch, wandb_offline_env) -> None:
+    wandb_offline_env(monkeypatch, tmp_path / "wandb_home")
 
 
 def tiny(root: Path, *extra: str) -> list[str]:
@@ -48,11 +39,11 @@ def _offline_run(run_dir: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def tracked(tiny_object_set, tmp_path_factory) -> dict:
+def tracked(tiny_object_set, tmp_path_factory, wandb_offline_env) -> dict:
     """One 2-epoch run with every logger (and the scale figure)."""
     tmp = tmp_path_factory.mktemp("tracked")
     with pytest.MonkeyPatch.context() as monkeypatch:
-        _wandb_env(monkeypatch, tmp / "wandb_home")
+        wandb_offline_env(monkeypatch, tmp / "wandb_home")
         cfg = compose_config("train_shapegrasp", tiny(tiny_object_set, "logger=many"),
                              output_dir=tmp / "run")  # fmt: skip
         return {"run_dir": tmp / "run", "summary": train_shapegrasp(cfg)}
