@@ -6,6 +6,7 @@
 #   scenegrasp eval predictions=oracle oracle.rotation_deg=5      # perturbed ground truth
 #   scenegrasp eval predictions=<file> root=<NOCS> split=Real/test flavour=real pose.legacy_iou=true
 #   scenegrasp eval predictions=<file> root=<root> split=test track_run=<stage-2 run folder>
+#   scenegrasp eval run_dir=<stage-2 run folder> [checkpoint=last] [track_run=<same folder>]
 defaults:
   - paths: default
   - hydra: default
@@ -14,6 +15,8 @@ defaults:
 task_name: eval
 
 predictions: oracle        # a prediction .npz (scenegrasp.evaluation.predictions) or "oracle"
+run_dir: null              # a stage-2 run folder instead: its checkpoint predicts <its data.root>/<split> first
+checkpoint: best           # with run_dir: best (metrics.json) | last | a path relative to the run
 method_name: null          # the name in the tables (default: the file's meta "method")
 root: ${paths.data_dir}/generated/scenes/default
 split: test

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from scenegrasp.config import compose_config
 from scenegrasp.grasps.labeller import DenseGraspLabeller, LabellerConfig
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.mesh_io import write_obj_models_model
@@ -69,7 +70,6 @@ def tiny_object_set_spec() -> dict:
 def make_scene_root(tmp_path_factory, tiny_object_set):
     """``make(name, *overrides)``: a scene root generated from :func:`tiny_object_set` with
     ``scenes=tiny`` in-process (no contact sheet), plus Hydra ``overrides``; returns its path."""
-    from scenegrasp.config import compose_config
     from scenegrasp.scenes.generate import run_generate_scenes
 
     def make(name: str, *overrides: str) -> Path:
@@ -83,3 +83,40 @@ def make_scene_root(tmp_path_factory, tiny_object_set):
         return run_generate_scenes(cfg)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def checkpoints(tmp_path_factory, tiny_object_set, make_scene_root) -> dict:
+    """Tiny trained checkpoints: stage1_tiny (N = 128) on the tiny object set, then
+    stage2_tiny (1 epoch) on a 160x128 scene root. ``{"run_dir", "scene", "shape", "frame"}``:
+    the stage-2 run folder, the two checkpoints and a frame prefix of that root. Read-only
+    (the predictor, notebook and eval tests share it)."""
+    from scenegrasp.training.train import train_shapegrasp  # lightning: only when needed
+    from scenegrasp.training.train_scene import train_scenegrasp
+
+    tmp = tmp_path_factory.mktemp("tiny_checkpoints")
+    s1 = tmp / "stage1"
+    summary1 = train_shapegrasp(compose_config(
+        "train_shapegrasp",
+        ["experiment=stage1_tiny", "trainer=cpu", f"data.root={tiny_object_set}",
+         "scale_figure.enabled=false", "data.n_points=128", "model.model_config.n_points=128",
+         "trainer.max_epochs=1"],
+        output_dir=s1,
+    ))  # fmt: skip
+    shape_ckpt = s1 / summary1["best_checkpoint"]
+    root = make_scene_root("predictor_scenes", "scenes.config.intrinsics.height=128",
+                           "scenes.config.intrinsics.cy=63.5")  # fmt: skip
+    s2 = tmp / "stage2"
+    summary2 = train_scenegrasp(compose_config(
+        "train_scenegrasp",
+        ["experiment=stage2_tiny", "trainer=cpu", f"data.root={root}", "trainer.max_epochs=1",
+         "test=false", f"model.shape_checkpoint={shape_ckpt}"],
+        output_dir=s2,
+    ))  # fmt: skip
+    prefix = sorted(Path(root).glob("*/*/*_color.png"))[0]
+    return {
+        "run_dir": s2,
+        "scene": s2 / summary2["best_checkpoint"],
+        "shape": shape_ckpt,
+        "frame": Path(str(prefix)[: -len("_color.png")]),
+    }

@@ -16,6 +16,13 @@ Written to ``out_dir`` (default: the run folder): ``metrics.json`` (everything, 
 missing frames), ``table_pose``, ``table_shape``, ``table_grasps`` (``.md`` and ``.csv``, ours beside
 the paper's), ``tables.md``, ``pose_map.png`` and ``success_coverage.png``.
 
+``run_dir=<stage-2 run folder>`` re-evaluates a finished run from its saved ``config.yaml``
+and a checkpoint (``checkpoint=best``, ``last`` or a path): that checkpoint predicts
+``<the run's data.root>/<split>`` into ``<out_dir>/predictions/predictions.npz`` (every grasp
+kept with its score, as the coverage sweep needs), which is then scored as above; ``root`` and
+``predictions`` are taken from the run, ``split`` from this config. A stage-1 run has no scenes
+to predict: ``scenegrasp retest run_dir=<it>`` re-tests it (and a stage-2 run's losses).
+
 ``track_run=<training run folder>`` also logs the three tables, the two plots and the numeric
 metrics under ``eval/<split>`` to that run's W&B / TensorBoard trackers (those of its saved
 ``config.yaml``; :func:`~scenegrasp.training.tracking.log_eval_to_run`). The folder is checked
@@ -197,6 +204,42 @@ def _no_grasps() -> Any:
     return Grasps.empty()
 
 
+def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
+    """Predict the split of ``cfg.run_dir``'s data root with its checkpoint; the eval config
+    pointed at those predictions (a copy: ``predictions``, ``root``, ``method_name``).
+
+    Raises:
+        ConfigError: not a training run folder, a stage-1 run, or no such checkpoint.
+    """
+    from scenegrasp.inference.predict_task import predict_split
+    from scenegrasp.inference.predictor import Predictor
+    from scenegrasp.training.retest import find_checkpoint, load_run_config
+
+    run_dir = Path(str(cfg.run_dir))
+    run_cfg = load_run_config(run_dir)
+    if run_cfg.task_name != "train_scenegrasp":
+        raise ConfigError(
+            f"run_dir={run_dir} is a {run_cfg.task_name} run: eval scores scene predictions "
+            f"(Tables I-III); re-test it with `scenegrasp retest run_dir={run_dir}`"
+        )
+    checkpoint = find_checkpoint(run_dir, str(cfg.get("checkpoint") or "best"))
+    root = str(run_cfg.data.root)
+    log.info("predicting %s / %s with %s", root, cfg.split, checkpoint)
+    predictor = Predictor.from_checkpoint(checkpoint, gs_threshold=0.0)
+    predict_cfg = OmegaConf.create({
+        "root": root, "split": str(cfg.split), "flavour": str(cfg.get("flavour") or "auto"),
+        "max_frames": cfg.get("max_frames"), "out_dir": str(out_dir),
+        "scene_checkpoint": str(checkpoint),
+    })  # fmt: skip
+    predict_split(predict_cfg, predictor)
+    updated = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    assert isinstance(updated, DictConfig)
+    updated.predictions = str(out_dir / "predictions.npz")
+    updated.root = root
+    updated.method_name = cfg.get("method_name") or f"{run_dir.name} ({checkpoint.name})"
+    return updated
+
+
 def run_eval(cfg: DictConfig) -> Path:
     """The ``eval`` task: :func:`evaluate_split`, then tables, plots and ``metrics.json``.
 
@@ -220,9 +263,11 @@ def run_eval(cfg: DictConfig) -> Path:
     if track_run is not None:
         run_logger_config(track_run)  # fail fast: a typo must not wait for the evaluation
 
-    result = evaluate_split(cfg)
     out_dir = Path(str(cfg.get("out_dir") or cfg.paths.output_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.get("run_dir"):
+        cfg = predict_run(cfg, out_dir / "predictions")
+    result = evaluate_split(cfg)
     curve = result.pop("_grasp_curve")
     method = str(cfg.get("method_name") or result["method"])
     tables = {
