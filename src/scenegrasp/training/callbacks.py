@@ -50,7 +50,8 @@ class FailAtStep(Callback):
         step: fail at the start of the training batch that would make this optimizer step
             (``step=3``: steps 0, 1 and 2 are done, logged and possibly checkpointed);
             ``None``: never (the callback is inert, convenient in a sweep).
-        mode: ``"raise"``, ``"exit"``, ``"kill"`` or ``"usr2"`` (see the module docstring).
+        mode: ``"raise"``, ``"exit"``, ``"kill"`` or ``"usr2"`` (see the module docstring;
+            ``usr2`` signals once, at exactly ``step``, so that the resumed run goes on).
         exit_code: the status of ``mode="exit"``.
     """
 
@@ -74,7 +75,8 @@ class FailAtStep(Callback):
         if self.mode == "exit":
             os._exit(self.exit_code)
         if self.mode == "usr2":
-            if not self._signalled:
+            # once, and only AT the step: a requeued run that resumes past it is left alone
+            if not self._signalled and int(trainer.global_step) == self.step:
                 self._signalled = True
                 os.kill(os.getpid(), signal.SIGUSR2)
             return

@@ -150,6 +150,34 @@ def test_submitit_local_sweep_and_a_requeued_job_resumes_in_its_folder(
     assert not _logged_twice(sweep / "0")
 
 
+@pytest.mark.slow  # a submitit job process, preempted and requeued once: ~40 s
+def test_a_preempted_submitit_job_checkpoints_its_step_requeues_and_resumes(
+    tiny_object_set, tmp_path, monkeypatch
+):
+    """The real chain, locally: USR2 to the job at step 2 (mid-epoch 2) -> CheckpointOnSignal
+    writes last.ckpt at step 3 -> submitit's handler calls the launcher's checkpoint() and
+    requeues (the local controller starts the job again) -> the job resumes in its folder from
+    step 3 and ends at the uninterrupted step count, every row logged once."""
+    monkeypatch.chdir(tmp_path)
+    sweep = tmp_path / "sweep"
+    argv = ["train", "shapegrasp", "-m", "hydra/launcher=local",
+            *tiny(tiny_object_set, "trainer.max_epochs=2"), "seed=0", f"hydra.sweep.dir={sweep}",
+            "+callbacks.usr2._target_=scenegrasp.training.callbacks.FailAtStep",
+            "+callbacks.usr2.step=2", "+callbacks.usr2.mode=usr2"]  # fmt: skip
+    assert cli.main(argv) == 0
+    [job] = _job_dirs(sweep)
+    summary = json.loads((job / "metrics.json").read_text())
+    assert summary["resumed_from"] == "checkpoints/last.ckpt"
+    assert summary["global_step"] == 4  # 2 epochs of 2 steps (8 training items, batch 4)
+    log = (job / "train_shapegrasp.log").read_text()
+    assert re.search(r"signal received: wrote .*last\.ckpt at step 3", log), log[-3000:]
+    assert re.search(r"resuming from .*last\.ckpt \(epoch \d+, step 3\)", log), log[-3000:]
+    assert len(_pids(job)) == 2  # two processes: the preempted one and the requeued one
+    submitit_logs = "".join(p.read_text() for p in (sweep / ".submitit").glob("*/*_log.err"))
+    assert "Requeued job" in submitit_logs
+    assert not _logged_twice(job)
+
+
 def test_a_job_run_again_in_its_sweep_folder_resumes(tiny_object_set, tmp_path, monkeypatch):
     """A resubmitted sweep (hydra.sweep.dir=<its folder>): each job trains on from last.ckpt."""
     monkeypatch.chdir(tmp_path)
