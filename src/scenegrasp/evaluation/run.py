@@ -206,7 +206,8 @@ def _no_grasps() -> Any:
 
 def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
     """Predict the split of ``cfg.run_dir``'s data root with its checkpoint; the eval config
-    pointed at those predictions (a copy: ``predictions``, ``root``, ``method_name``).
+    pointed at those predictions (a copy: ``predictions``, ``root``, ``flavour`` when ``auto``:
+    the run's, ``method_name``).
 
     Raises:
         ConfigError: not a training run folder, a stage-1 run, or no such checkpoint.
@@ -224,10 +225,13 @@ def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
         )
     checkpoint = find_checkpoint(run_dir, str(cfg.get("checkpoint") or "best"))
     root = str(run_cfg.data.root)
+    flavour = str(cfg.get("flavour") or "auto")
+    if flavour == "auto":  # the run's own (a NOCS REAL fine-tune says real)
+        flavour = str(run_cfg.data.get("flavour") or "auto")
     log.info("predicting %s / %s with %s", root, cfg.split, checkpoint)
     predictor = Predictor.from_checkpoint(checkpoint, gs_threshold=0.0)
     predict_cfg = OmegaConf.create({
-        "root": root, "split": str(cfg.split), "flavour": str(cfg.get("flavour") or "auto"),
+        "root": root, "split": str(cfg.split), "flavour": flavour,
         "max_frames": cfg.get("max_frames"), "out_dir": str(out_dir),
         "scene_checkpoint": str(checkpoint),
     })  # fmt: skip
@@ -235,7 +239,7 @@ def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
     updated = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     assert isinstance(updated, DictConfig)
     updated.predictions = str(out_dir / "predictions.npz")
-    updated.root = root
+    updated.root, updated.flavour = root, flavour
     updated.method_name = cfg.get("method_name") or f"{run_dir.name} ({checkpoint.name})"
     return updated
 
