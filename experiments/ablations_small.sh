@@ -11,6 +11,12 @@
 set -euo pipefail
 runs=${RUNS:-outputs/ablations/small}
 out=experiments/results/ablations_small
+need() {  # a file the sweep needs, and the command that makes it
+  [[ -e "$1" ]] || { echo "ablations_small.sh: missing $1; make it with: $2" >&2; exit 2; }
+}
+need data/generated/objects/default/manifest.json "scenegrasp generate objects"
+need data/generated/scenes/demo/manifest.json "scenegrasp pipeline"
+need outputs/pipeline/embeddings.npz "scenegrasp pipeline"
 embeddings=$(realpath outputs/pipeline/embeddings.npz)
 common=(--size small --runs-dir "$runs" --out "$out" --no-finetune)
 python experiments/ablations.py "${common[@]}" --stage 1 --seeds 0,1,2 \
