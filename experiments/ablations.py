@@ -39,7 +39,8 @@ one per ablation (and seed): ``stage1/<name>/``, ``stage2/<name>/``, ``stage2_fi
 ``stage2_retest/{baseline,finetune}/``. Running the script again with the same ``--runs-dir``
 resumes every unfinished job from its last checkpoint (finished ones return at once). The table (``--out``, default ``experiments/results/ablations/``) is
 ``ablations.md``; ``ablations.json`` has every run with all its test metrics,
-``ablations_summary.json`` the mean and std per ablation.
+``ablations_summary.json`` the mean and std per ablation (``ablations``) and the differences from
+the baseline paired by seed (``paired``, also a second table).
 """
 
 from __future__ import annotations
@@ -323,6 +324,64 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def paired_differences(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per ablation with at least two seeds in common with its stage's baseline: the mean and
+    sample std over those seeds of ``ablation - baseline`` for every test metric both have.
+
+    Pairing by seed removes what the seed changes in both runs alike (data order, most of the
+    initialisation), so a difference is judged against its own spread, not the runs' spread.
+    """
+    done = [r for r in rows if r["status"] == "done" and r["seed"] is not None]
+    base = {(int(r["stage"]), r["seed"]): r for r in done if r["ablation"] == "baseline"}
+    by_name: dict[tuple[int, str], list[Mapping[str, Any]]] = {}
+    for r in done:
+        if r["ablation"] != "baseline" and (int(r["stage"]), r["seed"]) in base:
+            by_name.setdefault((int(r["stage"]), str(r["ablation"])), []).append(r)
+    out = []
+    for (stage, name), runs in by_name.items():
+        if len(runs) < 2:
+            continue
+        mean, std = {}, {}
+        keys = set.intersection(*(set(r["test"]) & set(base[(stage, r["seed"])]["test"])
+                                  for r in runs))  # fmt: skip
+        for k in sorted(keys):
+            diffs = [float(r["test"][k]) - float(base[(stage, r["seed"])]["test"][k])
+                     for r in runs
+                     if r["test"][k] is not None and base[(stage, r["seed"])]["test"][k] is not None]  # fmt: skip
+            if len(diffs) >= 2:
+                mean[k], std[k] = statistics.fmean(diffs), statistics.stdev(diffs)
+        out.append({"stage": stage, "ablation": name, "seeds": [r["seed"] for r in runs],
+                    "mean": mean, "std": std})  # fmt: skip
+    return out
+
+
+def _paired_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The Markdown of :func:`paired_differences` ('' when there is none)."""
+    pairs = paired_differences(rows)
+    if not pairs:
+        return ""
+    metric_cols: list[tuple[str, str]] = []
+    for number in sorted({p["stage"] for p in pairs}):
+        present = {k for p in pairs if p["stage"] == number for k in p["mean"]}
+        metric_cols += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
+    table_rows = []
+    for p in pairs:
+        keys = {k for k, _ in STAGES[p["stage"]].columns}
+        values = [_signed(p["mean"].get(k), p["std"].get(k)) if k in keys else None
+                  for k, _ in metric_cols]  # fmt: skip
+        table_rows.append([p["stage"], p["ablation"], ",".join(str(s) for s in p["seeds"]),
+                           *values])  # fmt: skip
+    columns = ["stage", "ablation", "seeds", *[t for _, t in metric_cols]]
+    return (
+        "\n\nDifferences from the baseline, paired by seed (ablation - baseline, mean ± "
+        "sample std over the seeds both ran):\n\n" + markdown_table(columns, table_rows)
+    )
+
+
+def _signed(mean: float | None, std: float | None) -> str | None:
+    return None if mean is None or std is None else f"{mean:+.3g} ± {std:.2g}"
+
+
 def _cell(mean: float | None, std: float | None) -> str | float | None:
     if mean is None or std is None:
         return mean
@@ -350,7 +409,7 @@ def render(rows: Sequence[Mapping[str, Any]], header: str) -> str:
             f"{g['done']} (seeds {','.join(str(s) for s in g['seeds'])})")  # fmt: skip
         table_rows.append([g["stage"], name, g["change"], runs, g["global_step"], g["minutes"],
                            *values])  # fmt: skip
-    return header + "\n" + markdown_table(columns, table_rows)
+    return header + "\n" + markdown_table(columns, table_rows) + _paired_table(rows)
 
 
 def _recorded_overrides(runs: Path) -> list[str]:
@@ -461,7 +520,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = render(rows, _header(args, size, runs, commands))
     write_text_atomic(out / "ablations.md", text)
     write_json_atomic(out / "ablations.json", rows)
-    write_json_atomic(out / "ablations_summary.json", summarize(rows))
+    write_json_atomic(out / "ablations_summary.json",
+                      {"ablations": summarize(rows), "paired": paired_differences(rows)})  # fmt: skip
     print(text)
     print(f"wrote {out / 'ablations.md'} ({len(rows)} rows)", file=sys.stderr)
     return 1 if status or any(r["status"] != "done" for r in rows) else 0

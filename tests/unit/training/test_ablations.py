@@ -237,7 +237,7 @@ def test_ablation_script_runs_each_ablation_once_per_seed_and_tables_mean_and_st
         assert OmegaConf.load(Path(r["run_dir"]) / "config.yaml").seed == r["seed"]
     chamfers = [r["test"]["test/chamfer_cm"] for r in rows]
     assert chamfers[0] != chamfers[1]  # other seeds, other weights
-    (summary,) = json.loads((out / "ablations_summary.json").read_text())
+    (summary,) = json.loads((out / "ablations_summary.json").read_text())["ablations"]
     assert summary["seeds"] == [0, 1] and summary["done"] == 2
     assert summary["mean"]["test/chamfer_cm"] == pytest.approx(sum(chamfers) / 2)
     assert summary["std"]["test/chamfer_cm"] == pytest.approx(
@@ -261,6 +261,23 @@ def test_summarize_gives_mean_and_sample_std_over_the_finished_runs_only():
     assert group["std"]["test/gs_ap"] == pytest.approx(2**0.5)
     (single,) = _script().summarize([row(None, 0.5)])
     assert single["mean"]["test/gs_ap"] == 0.5 and single["std"]["test/gs_ap"] is None
+
+
+def test_paired_differences_subtract_the_baseline_of_the_same_seed():
+    def row(name, seed, ap, status="done"):
+        return {"stage": 1, "ablation": name, "seed": seed, "change": "-", "status": status,
+                "global_step": 1, "minutes": 1.0, "test": {"test/gs_ap": ap}}  # fmt: skip
+
+    rows = [row("baseline", 0, 0.30), row("baseline", 1, 0.50), row("baseline", 2, 0.40),
+            row("no_gate", 0, 0.35), row("no_gate", 1, 0.45), row("no_gate", 2, None, "failed"),
+            row("top_k_all", 0, 0.9)]  # fmt: skip
+    (pair,) = _script().paired_differences(rows)  # top_k_all: one seed only, no pair
+    assert pair["ablation"] == "no_gate" and pair["seeds"] == [0, 1]
+    assert pair["mean"]["test/gs_ap"] == pytest.approx(0.0)  # +0.05 and -0.05
+    assert pair["std"]["test/gs_ap"] == pytest.approx(0.1 / 2**0.5)
+    text = _script().render(rows, "# t\n")
+    assert "paired by seed" in text
+    assert re.search(r"^\| 1 \| no_gate \| 0,1 \| \+0 ± 0\.071 \|", text, re.M), text
 
 
 @pytest.mark.slow  # every ablation of both stages, the fine-tune and two re-tests: ~1 min
