@@ -2,7 +2,7 @@
 # The ablation table of the README ("Sweeps"), `--size small` of experiments/ablations.py.
 # Stage 1 on the default object set with the pipeline's network (N = 512, 675 steps a run,
 # ~7 min each on 2 cores): the baseline, the two design choices the paper argues for (no scale
-# input, no Chamfer gate) and two gate thresholds over three seeds, the other stage-1 ablations
+# input, no Chamfer gate) over three seeds, the two gate thresholds over two, the other ablations
 # over one. Stage 2 on the pipeline's demo scenes (6 epochs, ~3 min a run) with the fine-tune.
 # About 2.5 h on 2 cores; rerunning it resumes every unfinished run and returns at once for
 # finished ones.
@@ -26,7 +26,7 @@ python experiments/ablations.py --size small --runs-dir "$runs" --out "$out" --s
   --set2 "data.embeddings_path=$embeddings" || true
 python experiments/ablations.py "${common[@]}" --stage 1 --seeds 0 \
   --only theta_chamfer_low,theta_chamfer_high,loss_grasp_x10,loss_6dof_1,top_k_all,top_k_small || true
-# the Chamfer gate's threshold over three seeds too (seed 0 ran just above)
-python experiments/ablations.py "${common[@]}" --stage 1 --seeds 1,2 \
+# the Chamfer gate's two thresholds over a second seed (seed 0 ran just above)
+python experiments/ablations.py "${common[@]}" --stage 1 --seeds 1 \
   --only theta_chamfer_low,theta_chamfer_high || true
 python experiments/ablations.py --size small --runs-dir "$runs" --out "$out" --table-only
