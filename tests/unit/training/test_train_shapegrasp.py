@@ -184,6 +184,22 @@ def test_resumed_run_matches_an_uninterrupted_one(trained, object_root, tmp_path
     assert resumed == full  # the same steps and keys as the uninterrupted run
 
 
+def _interrupted_run(object_root: Path, tmp_path: Path, step: int, mode: str):
+    """``scenegrasp train shapegrasp`` (stage1_tiny, 2 epochs) in a subprocess, FailAtStep
+    ``mode`` at ``step``; returns (the finished process, its run folder, the command)."""
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    base = ["train", "shapegrasp", "experiment=stage1_tiny", "trainer=cpu",
+            f"data.root={object_root}", "scale_figure.enabled=false", f"hydra.run.dir={run_dir}"]  # fmt: skip
+    fail = ["+callbacks.fail._target_=scenegrasp.training.callbacks.FailAtStep",
+            f"+callbacks.fail.step={step}", f"+callbacks.fail.mode={mode}"]  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "scenegrasp.cli", *base, *fail], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    return proc, run_dir, base
+
+
 def test_run_killed_mid_epoch_resumes_to_the_same_steps_and_logs(
     trained, object_root, tmp_path, monkeypatch
 ):
@@ -192,17 +208,9 @@ def test_run_killed_mid_epoch_resumes_to_the_same_steps_and_logs(
     no chance to flush: the rows up to the checkpoint must be on disk already (Lightning saves
     the loggers after every log call; a version that buffers them would lose those rows)."""
     import signal
-    import subprocess
-    import sys
 
     monkeypatch.chdir(tmp_path)
-    run_dir = tmp_path / "run"
-    base = ["train", "shapegrasp", "experiment=stage1_tiny", "trainer=cpu",
-            f"data.root={object_root}", "scale_figure.enabled=false", f"hydra.run.dir={run_dir}"]  # fmt: skip
-    kill = ["+callbacks.kill._target_=scenegrasp.training.callbacks.FailAtStep",
-            "+callbacks.kill.step=3", "+callbacks.kill.mode=kill"]  # fmt: skip
-    proc = subprocess.run([sys.executable, "-m", "scenegrasp.cli", *base, *kill], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    proc, run_dir, base = _interrupted_run(object_root, tmp_path, 3, "kill")
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     assert not (run_dir / "metrics.json").exists()
     ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)
@@ -227,17 +235,9 @@ def test_preemption_signal_checkpoints_the_step_then_ends_the_run_and_it_resumes
     last.ckpt is from step 2), then the signal's default action ends the process. The same
     command resumes from step 3 to the uninterrupted run's end, each (step, key) logged once."""
     import signal
-    import subprocess
-    import sys
 
     monkeypatch.chdir(tmp_path)
-    run_dir = tmp_path / "run"
-    base = ["train", "shapegrasp", "experiment=stage1_tiny", "trainer=cpu",
-            f"data.root={object_root}", "scale_figure.enabled=false", f"hydra.run.dir={run_dir}"]  # fmt: skip
-    usr2 = ["+callbacks.usr2._target_=scenegrasp.training.callbacks.FailAtStep",
-            "+callbacks.usr2.step=2", "+callbacks.usr2.mode=usr2"]  # fmt: skip
-    proc = subprocess.run([sys.executable, "-m", "scenegrasp.cli", *base, *usr2], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    proc, run_dir, base = _interrupted_run(object_root, tmp_path, 2, "usr2")
     assert proc.returncode == -signal.SIGUSR2, proc.stderr[-2000:]
     assert "signal received: wrote" in proc.stderr
     assert not (run_dir / "metrics.json").exists()
