@@ -51,7 +51,7 @@ import os
 import platform
 import statistics
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -341,13 +341,11 @@ def paired_differences(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]
     for (stage, name), runs in by_name.items():
         if len(runs) < 2:
             continue
+        pairs = [(r["test"], base[(stage, r["seed"])]["test"]) for r in runs]
         mean, std = {}, {}
-        keys = set.intersection(*(set(r["test"]) & set(base[(stage, r["seed"])]["test"])
-                                  for r in runs))  # fmt: skip
-        for k in sorted(keys):
-            diffs = [float(r["test"][k]) - float(base[(stage, r["seed"])]["test"][k])
-                     for r in runs
-                     if r["test"][k] is not None and base[(stage, r["seed"])]["test"][k] is not None]  # fmt: skip
+        for k in sorted(set.intersection(*(set(a) & set(b) for a, b in pairs))):
+            diffs = [float(a[k]) - float(b[k]) for a, b in pairs
+                     if a[k] is not None and b[k] is not None]  # fmt: skip
             if len(diffs) >= 2:
                 mean[k], std[k] = statistics.fmean(diffs), statistics.stdev(diffs)
         out.append({"stage": stage, "ablation": name, "seeds": [r["seed"] for r in runs],
@@ -360,22 +358,31 @@ def _paired_table(rows: Sequence[Mapping[str, Any]]) -> str:
     pairs = paired_differences(rows)
     if not pairs:
         return ""
-    metric_cols: list[tuple[str, str]] = []
-    for number in sorted({p["stage"] for p in pairs}):
-        present = {k for p in pairs if p["stage"] == number for k in p["mean"]}
-        metric_cols += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
-    table_rows = []
-    for p in pairs:
-        keys = {k for k, _ in STAGES[p["stage"]].columns}
-        values = [_signed(p["mean"].get(k), p["std"].get(k)) if k in keys else None
-                  for k, _ in metric_cols]  # fmt: skip
-        table_rows.append([p["stage"], p["ablation"], ",".join(str(s) for s in p["seeds"]),
-                           *values])  # fmt: skip
+    metric_cols = _metric_columns(pairs)
+    table_rows = [[p["stage"], p["ablation"], ",".join(str(s) for s in p["seeds"]),
+                   *_metric_cells(p, metric_cols, _signed)] for p in pairs]  # fmt: skip
     columns = ["stage", "ablation", "seeds", *[t for _, t in metric_cols]]
     return (
         "\n\nDifferences from the baseline, paired by seed (ablation - baseline, mean ± "
         "sample std over the seeds both ran):\n\n" + markdown_table(columns, table_rows)
     )
+
+
+def _metric_columns(entries: Sequence[Mapping[str, Any]]) -> list[tuple[str, str]]:
+    """(metric key, ``S<stage> <title>``) of every stage's table column some entry has a mean of."""
+    columns: list[tuple[str, str]] = []
+    for number in sorted({e["stage"] for e in entries}):
+        present = {k for e in entries if e["stage"] == number for k in e["mean"]}
+        columns += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
+    return columns
+
+
+def _metric_cells(entry: Mapping[str, Any], columns: Sequence[tuple[str, str]],
+                  cell: Callable[[Any, Any], Any]) -> list[Any]:  # fmt: skip
+    """``cell(mean, std)`` for the columns of the entry's own stage, None for the others'."""
+    own = {k for k, _ in STAGES[entry["stage"]].columns}
+    return [cell(entry["mean"].get(k), entry["std"].get(k)) if k in own else None
+            for k, _ in columns]  # fmt: skip
 
 
 def _signed(mean: float | None, std: float | None) -> str | None:
@@ -392,16 +399,11 @@ def render(rows: Sequence[Mapping[str, Any]], header: str) -> str:
     """The Markdown document: a header and ONE comparison table, a line per ablation (the
     mean ± sample std over its seeds where it has several)."""
     groups = summarize(rows)
-    metric_cols: list[tuple[str, str]] = []
-    for number in sorted({g["stage"] for g in groups}):
-        present = {k for g in groups if g["stage"] == number for k in g["mean"]}
-        metric_cols += [(k, f"S{number} {t}") for k, t in STAGES[number].columns if k in present]
+    metric_cols = _metric_columns(groups)
     columns = ["stage", "ablation", "change", "runs", "steps", "min", *[t for _, t in metric_cols]]
     table_rows = []
     for g in groups:
-        stage_keys = {k for k, _ in STAGES[g["stage"]].columns}
-        values = [_cell(g["mean"].get(k), g["std"].get(k)) if k in stage_keys else None
-                  for k, _ in metric_cols]  # fmt: skip
+        values = _metric_cells(g, metric_cols, _cell)
         name = g["ablation"]
         if g["done"] < g["runs"]:
             name += f" ({g['runs'] - g['done']} failed or missing)"

@@ -158,9 +158,7 @@ class CheckpointOnSignal(Callback):
 
     def _hand_on_if_saved(self, trainer: Any) -> None:
         if self._saved:
-            for logger in trainer.loggers:
-                logger.save()
-            self._hand_on(self._pending or int(signal.SIGUSR2))
+            self._hand_on(trainer, self._pending or int(signal.SIGUSR2))
 
     @staticmethod
     def checkpoint_path(trainer: Any) -> Path:
@@ -178,7 +176,10 @@ class CheckpointOnSignal(Callback):
             signal.signal(number, handler)
         return previous
 
-    def _hand_on(self, signum: int) -> None:
+    def _hand_on(self, trainer: Any, signum: int) -> None:
+        """Flush the loggers, restore the handlers, then pass ``signum`` to the previous one."""
+        for logger in trainer.loggers:  # the rows up to this step, before the process may end
+            logger.save()
         previous = self._restore().get(signum, signal.SIG_DFL)
         self._pending, self._saved = None, False
         if callable(previous):
@@ -189,9 +190,7 @@ class CheckpointOnSignal(Callback):
     def teardown(self, trainer: Any, pl_module: Any, stage: str) -> None:
         if stage == "fit" and self._previous:
             if self._pending is not None:  # after the last training batch (or during its save)
-                for logger in trainer.loggers:
-                    logger.save()
-                self._hand_on(self._pending)
+                self._hand_on(trainer, self._pending)
             else:
                 self._restore()
 

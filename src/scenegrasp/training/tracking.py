@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from scenegrasp.config import ConfigError
-from scenegrasp.utils.io import stable_hash
+from scenegrasp.utils.io import read_json, stable_hash
 from scenegrasp.utils.markdown import markdown_table
 
 log = logging.getLogger(__name__)
@@ -72,13 +72,17 @@ __all__ = [
 ]
 
 
-def _kind(logger: Any) -> str:
-    name = type(logger).__name__
+def _kind_of_class(name: str) -> str:
+    """``"wandb"``, ``"tensorboard"`` or ``"other"`` from a logger class (or target) name."""
     if "Wandb" in name:
         return "wandb"
     if "TensorBoard" in name:
         return "tensorboard"
     return "other"
+
+
+def _kind(logger: Any) -> str:
+    return _kind_of_class(type(logger).__name__)
 
 
 # --------------------------------------------------------------------------------------------
@@ -315,18 +319,13 @@ def flat_scalars(metrics: Mapping[str, Any], sep: str = "/") -> dict[str, int | 
 
 
 def _node_kind(lg_cfg: Mapping[str, Any]) -> str:
-    target = str(lg_cfg.get("_target_", ""))
-    if target.endswith("WandbLogger"):
-        return "wandb"
-    if target.endswith("TensorBoardLogger"):
-        return "tensorboard"
-    return "other"
+    return _kind_of_class(str(lg_cfg.get("_target_", "")).rsplit(".", 1)[-1])
 
 
 def _run_step(run_dir: Path) -> int:
     """The training run's last global step (its ``metrics.json``), 0 when unknown."""
     try:
-        return int(json.loads((run_dir / "metrics.json").read_text()).get("global_step") or 0)
+        return int(read_json(run_dir / "metrics.json").get("global_step") or 0)
     except (OSError, ValueError, TypeError, AttributeError):
         return 0
 
@@ -423,7 +422,8 @@ def log_eval_to_run(
     """
     run_dir = Path(run_dir)
     nodes = run_logger_config(run_dir)
-    trackers = [(n, c, _node_kind(c)) for n, c in nodes.items() if _node_kind(c) != "other"]
+    kinds = {n: _node_kind(c) for n, c in nodes.items()}
+    trackers = [(n, c, kinds[n]) for n, c in nodes.items() if kinds[n] != "other"]
     if not trackers:
         log.warning("track_run=%s: its config has no W&B or TensorBoard logger (%s): nothing "
                     "logged", run_dir, ", ".join(nodes) or "no logger")  # fmt: skip

@@ -50,9 +50,14 @@ def gram_schmidt(z1: Tensor, z2: Tensor, eps: float = 1e-8) -> tuple[Tensor, Ten
     Returns:
         ``(b, a)``, each (..., 3): ``b = z1 / |z1|`` and ``a = normalize(z2 - <b, z2> b)``.
     """
+    b, residual = _orthogonalise(z1, z2, eps)
+    return b, F.normalize(residual, dim=-1, eps=eps)
+
+
+def _orthogonalise(z1: Tensor, z2: Tensor, eps: float) -> tuple[Tensor, Tensor]:
+    """``b = z1 / |z1|`` and the part of ``z2`` perpendicular to it, each (..., 3)."""
     b = F.normalize(z1, dim=-1, eps=eps)
-    a = F.normalize(z2 - (b * z2).sum(dim=-1, keepdim=True) * b, dim=-1, eps=eps)
-    return b, a
+    return b, z2 - (b * z2).sum(dim=-1, keepdim=True) * b
 
 
 def gram_schmidt_norms(z1: Tensor, z2: Tensor) -> tuple[Tensor, Tensor]:
@@ -61,8 +66,7 @@ def gram_schmidt_norms(z1: Tensor, z2: Tensor) -> tuple[Tensor, Tensor]:
     They are the conditioning of the two unit directions: an error ``d`` in the raw vectors
     moves ``b`` by about ``d / |z1|`` and ``a`` by about ``d / |z2 - <b, z2> b|``.
     """
-    b = F.normalize(z1, dim=-1)
-    residual = z2 - (b * z2).sum(dim=-1, keepdim=True) * b
+    _, residual = _orthogonalise(z1, z2, eps=1e-8)  # the eps gram_schmidt uses
     return z1.norm(dim=-1), residual.norm(dim=-1)
 
 
