@@ -296,3 +296,19 @@ def test_ablation_script_full_tiny_sweep(tiny_object_set, scene_root, tmp_path, 
     assert retested["no fine-tune (re-tested)"]["test/loss"] == pytest.approx(
         baseline["test"]["test/loss"], rel=1e-6)  # fmt: skip
     assert retested["fine-tuned (re-tested)"]["test/loss"] != baseline["test"]["test/loss"]
+
+
+def test_gate_opening_reads_the_first_open_and_half_open_steps(tmp_path):
+    path = REPO / "experiments" / "gate_opening.py"
+    spec = importlib.util.spec_from_file_location("scenegrasp_gate_opening_script", path)
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    csv_path = tmp_path / "metrics.csv"
+    csv_path.write_text("epoch,step,train/gate_fraction,val/loss\n0,0,0.0,\n0,4,,0.5\n"
+                        "0,9,0.25,\n1,14,0.5,\n1,19,0.75,\n")  # fmt: skip
+    assert module.gate_opening(csv_path) == {
+        "first_open_step": 9, "half_open_step": 14, "last_step": 19, "last_fraction": 0.75}  # fmt: skip
+    csv_path.write_text("epoch,step,val/loss\n0,4,0.5\n")
+    with pytest.raises(ValueError, match="no train/gate_fraction"):
+        module.gate_opening(csv_path)
