@@ -1,4 +1,5 @@
-# The same steps as .ci/run: CPU torch first, the package with dev+train extras, ruff, mypy, pytest.
+# The same script as CI here: .ci/run (fresh venv, CPU torch first, the package at the lock's
+# versions, ruff, mypy, pytest). Merges are gated on it.
 name: CI
 
 on:
@@ -21,35 +22,9 @@ jobs:
         with:
           python-version: "3.11"
           cache: pip
-          cache-dependency-path: pyproject.toml
+          cache-dependency-path: requirements/lock.txt
 
-      - name: Install torch 2.13.0 (CPU wheel) first
-        run: |
-          python -m pip install --upgrade pip
-          python -m pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
-          python -c "import torch; assert torch.version.cuda is None, torch.__version__; print(torch.__version__)"
-
-      - name: Install scenegrasp[dev,train]
-        run: |
-          echo "torch==2.13.0" > "$RUNNER_TEMP/constraints.txt"
-          python -m pip install -c "$RUNNER_TEMP/constraints.txt" -e ".[dev,train]"
-
-      - name: ruff check
-        run: ruff check .
-
-      - name: ruff format --check
-        run: ruff format --check .
-
-      - name: mypy
-        run: mypy
-
-      - name: Tests (python -m pytest)
-        run: |
-          set +e
-          python -m pytest
-          status=$?
-          if [ "$status" -eq 5 ]; then
-            echo "::error::pytest collected no tests (exit code 5)"
-            exit 1
-          fi
-          exit "$status"
+      - name: .ci/run (locked install, lint, types, tests)
+        env:
+          TORCH_INDEX_URL: https://download.pytorch.org/whl/cpu
+        run: bash .ci/run

@@ -119,7 +119,8 @@ class NocsInstance:
         """(..., 3) canonical points -> (..., 3) camera-frame points (metres)."""
         if not self.has_pose:
             raise ValueError(f"instance {self.inst_id} ({self.model_id}) has no pose")
-        return self.translation + self.scale * canonical_points @ self.rotation.T  # type: ignore[operator,union-attr]
+        assert self.rotation is not None and self.translation is not None and self.scale is not None
+        return self.translation + self.scale * (canonical_points @ self.rotation.T)
 
 
 @dataclass

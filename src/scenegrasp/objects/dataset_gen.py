@@ -21,7 +21,10 @@ gives the same files on every machine, whatever the number of workers.
 hashed part of the config, a summary and one item per finished instance (category, synset,
 split, instance id, seed, shape parameters, scales, files relative to ``out_dir``, graspable
 fraction, seconds, status ``ok``/``error`` and the error). It is rewritten atomically after
-every finished instance.
+every finished instance. An instance whose shape does not build from its seed is rebuilt from
+up to :data:`BUILD_RETRIES` seeds derived from it (:func:`build_seed`); its item records the
+``build_seed`` used and the ``build_failures`` before it, and only when every attempt fails is
+it an error.
 
 Resuming: a rerun into the same ``out_dir`` keeps instances whose manifest item is ``ok`` and
 whose files all exist and load, and redoes everything else (after a kill, a crash or a failure)
@@ -87,6 +90,9 @@ SCALE_DISTRIBUTIONS: tuple[str, ...] = ("uniform", "stratified", "loguniform")
 # The scales are drawn from np.random.default_rng([seed, SCALE_STREAM]): derived from the
 # instance seed, but not the same stream as the one the shape generator draws from.
 SCALE_STREAM = 1
+# An instance whose shape cannot be built is rebuilt from derived seeds (build_seed) this many
+# times before it counts as failed; its scales and labeller seed stay those of its own seed.
+BUILD_RETRIES = 3
 
 
 class DatasetGenerationError(ScenegraspError):
@@ -198,6 +204,11 @@ def instance_id(category: str, split: str, index: int) -> str:
 def instance_seed(base_seed: int, instance: str) -> int:
     """``zlib.crc32(f"{base_seed}/{instance}")``: stable across processes, machines, versions."""
     return zlib.crc32(f"{base_seed}/{instance}".encode())
+
+
+def build_seed(seed: int, attempt: int) -> int:
+    """The shape seed of build attempt ``attempt`` (0: the instance's own seed)."""
+    return seed if attempt == 0 else zlib.crc32(f"{seed}/retry{attempt}".encode())
 
 
 def instance_scales(category: str, seed: int, n: int, distribution: str) -> tuple[float, ...]:
@@ -355,9 +366,7 @@ def _run_instance(task: InstanceTask) -> dict[str, Any]:
     item = _item_header(task)
     start = time.perf_counter()
     try:
-        params = backend.sample_parameters(task.category, task.seed)
-        item["parameters"] = params
-        mesh = backend.generate_object(task.category, task.seed)
+        mesh = _build_shape(backend, task, item)
         backend.write_mesh(out_dir / "obj_models", task.split, task.synset, task.instance_id, mesh)
         files: dict[str, Any] = {"mesh": task.mesh_relpath, "labels": []}
         fractions: list[float] = []
@@ -393,6 +402,32 @@ def _run_instance(task: InstanceTask) -> dict[str, Any]:
         )
     item["seconds"] = round(time.perf_counter() - start, 4)
     return item
+
+
+def _build_shape(backend: Backend, task: InstanceTask, item: dict[str, Any]) -> trimesh.Trimesh:
+    """The instance's mesh from its seed, or from the first derived seed that builds.
+
+    Records ``build_seed`` (the seed the shape was made from), its ``parameters`` and the
+    ``build_failures`` of the seeds before it in ``item``; raises the last error when every
+    attempt fails.
+    """
+    failures: list[dict[str, Any]] = []
+    item["build_failures"] = failures
+    for attempt in range(BUILD_RETRIES + 1):
+        seed = build_seed(task.seed, attempt)
+        try:
+            params = backend.sample_parameters(task.category, seed)
+            mesh = backend.generate_object(task.category, seed)
+        except Exception as exc:
+            failures.append({"seed": seed, "error": f"{type(exc).__name__}: {exc}"})
+            if attempt == BUILD_RETRIES:
+                raise
+            log.warning("%s: seed %d did not build (%s); retrying with a derived seed",
+                        task.instance_id, seed, exc)  # fmt: skip
+            continue
+        item.update(build_seed=seed, parameters=params)
+        return mesh
+    raise AssertionError("unreachable")
 
 
 def _crashed_item(task: InstanceTask, exitcode: int | None, seconds: float) -> dict[str, Any]:
@@ -631,8 +666,10 @@ class _Manifest:
     def summary(self) -> dict[str, int]:
         ok = sum(1 for it in self.items.values() if it["status"] == "ok")
         failed = sum(1 for it in self.items.values() if it["status"] != "ok")
+        rebuilt = sum(1 for it in self.items.values()
+                      if it["status"] == "ok" and it.get("build_seed", it["seed"]) != it["seed"])  # fmt: skip
         return {"planned": len(self.order), "ok": ok, "failed": failed,
-                "pending": len(self.order) - ok - failed}  # fmt: skip
+                "pending": len(self.order) - ok - failed, "rebuilt_from_derived_seed": rebuilt}  # fmt: skip
 
     def write(self) -> None:
         items = sorted(self.items.values(), key=lambda it: self.order[it["instance_id"]])
@@ -792,6 +829,11 @@ def generate_object_set(cfg: DictConfig, backend: Backend | None = None) -> Path
             out_dir,
             failures,
         )
+    rebuilt = [it["instance_id"] for it in manifest.items.values()
+               if it.get("build_seed", it["seed"]) != it["seed"]]  # fmt: skip
+    if rebuilt:
+        log.warning("%d instance(s) built from a derived seed (manifest build_seed): %s",
+                    len(rebuilt), ", ".join(rebuilt))  # fmt: skip
     log.info("object set complete: %d instances in %s", len(tasks), out_dir)
     return out_dir
 

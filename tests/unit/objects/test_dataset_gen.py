@@ -20,9 +20,11 @@ from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.objects.canonical import MeshError, canonicalize
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.dataset_gen import (
+    BUILD_RETRIES,
     MANIFEST_NAME,
     Backend,
     DatasetGenerationError,
+    build_seed,
     generate_object_set,
     instance_seed,
     plan_instances,
@@ -182,7 +184,8 @@ def test_layout_manifest_and_no_temp_files(tmp_path):
     manifest = _manifest(out)
     assert manifest["kind"] == "scenegrasp.object_set" and manifest["format_version"] == 1
     assert len(manifest["config_hash"]) == 16
-    assert manifest["summary"] == {"planned": 9, "ok": 9, "failed": 0, "pending": 0}
+    assert manifest["summary"] == {"planned": 9, "ok": 9, "failed": 0, "pending": 0,
+                                   "rebuilt_from_derived_seed": 0}  # fmt: skip
     items = {it["instance_id"]: it for it in manifest["items"]}
     mug = items["mug_train_0001"]
     assert mug["category"] == "mug" and mug["split"] == "train" and mug["synset"] == "03797390"
@@ -303,16 +306,20 @@ def test_busy_out_dir_is_refused_and_stale_lock_taken(tmp_path):
 
 def test_failure_is_recorded_and_the_job_goes_on(tmp_path, monkeypatch):
     bad = instance_seed(0, "bowl_train_0001")
-    monkeypatch.setenv(FAIL_ENV, str(bad))
+    attempts = [build_seed(bad, k) for k in range(BUILD_RETRIES + 1)]
+    assert len(set(attempts)) == len(attempts) and attempts[0] == bad
+    monkeypatch.setenv(FAIL_ENV, ",".join(map(str, attempts)))
     cfg = _cfg(tmp_path)
     with pytest.raises(DatasetGenerationError, match=r"1 of 9 instances failed") as info:
         generate_object_set(cfg, backend=FAKE)
     assert "bowl_train_0001: MeshError" in str(info.value)
     out = tmp_path / "set"
     manifest = _manifest(out)
-    assert manifest["summary"] == {"planned": 9, "ok": 8, "failed": 1, "pending": 0}
+    assert manifest["summary"] == {"planned": 9, "ok": 8, "failed": 1, "pending": 0,
+                                   "rebuilt_from_derived_seed": 0}  # fmt: skip
     item = next(it for it in manifest["items"] if it["instance_id"] == "bowl_train_0001")
     assert item["status"] == "error" and item["error"].startswith("MeshError: fake")
+    assert [f["seed"] for f in item["build_failures"]] == attempts
     assert "traceback" in item
     assert not (out / "obj_models/train/02880940/bowl_train_0001").exists()
 
@@ -322,6 +329,31 @@ def test_failure_is_recorded_and_the_job_goes_on(tmp_path, monkeypatch):
     generate_object_set(cfg, backend=FAKE)
     assert CALLS == [bad]
     assert _manifest(out)["summary"]["failed"] == 0
+
+
+def test_an_instance_that_does_not_build_is_rebuilt_from_a_derived_seed(tmp_path, monkeypatch):
+    bad = instance_seed(0, "bowl_train_0001")
+    monkeypatch.setenv(FAIL_ENV, f"{bad},{build_seed(bad, 1)}")
+    cfg = _cfg(tmp_path)
+    generate_object_set(cfg, backend=FAKE)  # no error: the third seed builds
+    out = tmp_path / "set"
+    manifest = _manifest(out)
+    assert manifest["summary"]["ok"] == 9 and manifest["summary"]["rebuilt_from_derived_seed"] == 1
+    item = next(it for it in manifest["items"] if it["instance_id"] == "bowl_train_0001")
+    assert item["seed"] == bad and item["build_seed"] == build_seed(bad, 2)
+    assert [f["seed"] for f in item["build_failures"]] == [bad, build_seed(bad, 1)]
+    assert item["parameters"] == fake_parameters("bowl", build_seed(bad, 2))
+    ok = next(it for it in manifest["items"] if it["instance_id"] == "bowl_train_0000")
+    assert ok["build_seed"] == ok["seed"] and ok["build_failures"] == []
+    # the mesh on disk is the derived seed's, and a rerun keeps it
+    written = trimesh.load(
+        out / "obj_models/train/02880940/bowl_train_0001/model.obj", force="mesh"
+    )
+    np.testing.assert_allclose(written.extents, fake_generate("bowl", build_seed(bad, 2)).extents,
+                               atol=1e-5)  # fmt: skip
+    CALLS.clear()
+    generate_object_set(cfg, backend=FAKE)
+    assert CALLS == []
 
 
 def test_labeller_contract_violation_is_an_instance_error(tmp_path):
@@ -351,7 +383,8 @@ def test_worker_processes_and_a_crashing_worker(tmp_path, monkeypatch):
     assert failure["instance_id"] == "mug_val_0000"
     assert failure["error"].startswith("WorkerCrashed")
     manifest = _manifest(tmp_path / "set")
-    assert manifest["summary"] == {"planned": 8, "ok": 7, "failed": 1, "pending": 0}
+    assert manifest["summary"] == {"planned": 8, "ok": 7, "failed": 1, "pending": 0,
+                                   "rebuilt_from_derived_seed": 0}  # fmt: skip
     assert not [p for p in _all_files(tmp_path / "set") if p.name.startswith(".")]
     assert _manifest(serial)["summary"]["ok"] == 9
 

@@ -329,3 +329,21 @@ def test_every_distractor_shape_builds():
         mesh = generate_object("distractor", seed)
         assert mesh.is_watertight and mesh.volume > 0, shape
         check_canonical(mesh)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("category", ALL)
+def test_every_family_builds_over_200_seeds(category):
+    """Each of 200 seeds builds a valid canonical solid with the installed manifold3d (the lock's
+    in CI, the newest in the weekly unlocked run): booleans must not depend on retries."""
+    failures = []
+    for seed in range(200):
+        try:
+            mesh = generate_object(category, seed)
+        except Exception as exc:
+            failures.append(f"seed {seed}: {type(exc).__name__}: {exc}")
+            continue
+        assert mesh.is_volume, f"{category} seed {seed}"
+    assert not failures, f"{len(failures)} of 200 {category} seeds failed:\n" + "\n".join(
+        failures[:5]
+    )

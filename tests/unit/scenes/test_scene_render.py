@@ -312,7 +312,8 @@ def _one_scene(objects, background):
 
 
 def _reference_hits(objects, background, intr):
-    """(surface, depth, unit normals facing the camera) of every pixel, from one scene."""
+    """(surface, depth, unit normals facing the camera, barycentric distance to the hit
+    triangle's nearest edge; inf for a miss) of every pixel, from one scene."""
     scene, surface_of_face = _one_scene(objects, background)
     origins, directions = scene_render._pixel_rays(intr)
     res = scene.run(origins, directions, output=1)
@@ -322,7 +323,9 @@ def _reference_hits(objects, background, intr):
     k = np.where(norm2 > 0, 1.0 / np.sqrt(np.maximum(norm2, 1e-30)), 0.0).astype(np.float32)
     k[np.einsum("ij,ij->i", n, directions) > 0] *= -1.0
     depth = np.where(hit, res["tfar"], np.float32(0.0))
-    return surface_of_face[res["primID"]], depth, n * k[:, None]
+    u, v = res["u"], res["v"]
+    edge_distance = np.where(hit, np.minimum(np.minimum(u, v), 1.0 - u - v), np.inf)
+    return surface_of_face[res["primID"]], depth, n * k[:, None], edge_distance
 
 
 def _split_scene_cases(mug):
@@ -354,15 +357,22 @@ def _split_scene_cases(mug):
 def test_split_scenes_give_the_one_scene_primary_hits(mug):
     footprint_fraction, hidden_faces = [], 0
     for objects, background in _split_scene_cases(mug):
-        surface, depth, normals = _reference_hits(objects, background, INTR)
+        surface, depth, normals, edge_distance = _reference_hits(objects, background, INTR)
         geom = scene_render._assemble(objects, background)
         scenes = scene_render._build_scenes(geom, shadows=False)
         spheres = scene_render._bounding_spheres(geom)
         footprint = scene_render._object_footprint(geom, spheres, INTR)
         hits = scene_render._primary_hits(scenes, INTR, footprint)
-        np.testing.assert_array_equal(hits.surface, surface)
-        np.testing.assert_array_equal(hits.depth, depth)
-        np.testing.assert_array_equal(hits.normals, normals)
+        # embree builds may differ in the last float bits (different BVHs), which can send a
+        # ray that grazes a triangle edge to its neighbour: exact ids away from edges, a few
+        # changes at edges, and the floats to tolerances far below any real error (1e-5 on
+        # unit normals; 1e-6 relative on depth, a micrometre at 1 m)
+        interior = edge_distance > 1e-4
+        np.testing.assert_array_equal(hits.surface[interior], surface[interior])
+        same = hits.surface == surface
+        assert (~same).sum() <= max(3, 1e-3 * len(same)), f"{(~same).sum()} pixels changed surface"
+        np.testing.assert_allclose(hits.depth[same], depth[same], rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(hits.normals[same], normals[same], rtol=0, atol=1e-5)
         assert np.all(footprint[(surface >= 0) & (surface < len(objects))])
         footprint_fraction.append(footprint.mean())
         hidden_faces += sum(scene_render._hidden_back_faces(v, f).sum()
@@ -388,7 +398,10 @@ def test_split_scenes_give_the_one_scene_shadows(mug):
             expected[lit[blocked]] = 0.0
             occluders = scene_render._occluders(geom, spheres)
             scene_render._shadow(ndl, l32, origins, scenes, occluders)
-            np.testing.assert_array_equal(ndl, expected)
+            # one BVH against several: a shadow ray grazing an edge may decide differently
+            differ = ndl != expected
+            assert differ.sum() <= max(3, 1e-3 * len(ndl)), f"{differ.sum()} shadow pixels differ"
+            assert np.all((ndl[differ] == 0) | (expected[differ] == 0))  # only lit vs shadowed
 
 
 def test_back_faces_are_left_out_only_of_closed_convex_surfaces():

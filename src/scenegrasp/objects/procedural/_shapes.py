@@ -444,6 +444,9 @@ def hull(points: np.ndarray) -> trimesh.Trimesh:
 
 _NUDGE = np.array([0.31, 0.17, 0.23])  # fixed and generic, so that retries are deterministic
 _NUDGES = (0.0, 1e-5, 2e-5, 4e-5)  # offsets of the later parts, relative to the size
+# the height below which a face counts as degenerate here, relative to the size: trimesh (and
+# so repair_mesh) drops faces lower than 1e-8 at unit size
+_DEGENERATE_HEIGHT = 1.5e-8
 
 
 def _to_manifold(mesh: trimesh.Trimesh, offset: np.ndarray) -> manifold3d.Manifold:
@@ -456,6 +459,22 @@ def _to_manifold(mesh: trimesh.Trimesh, offset: np.ndarray) -> manifold3d.Manifo
     if out.status() != manifold3d.Error.NoError:
         raise RuntimeError(f"boolean input is not an oriented 2-manifold: {out.status()}")
     return out
+
+
+def _at_working_precision(result: manifold3d.Manifold, size: float) -> manifold3d.Manifold:
+    """``result`` with manifold3d's precision set to the degenerate-face height used here.
+
+    manifold3d 4 removes degenerate triangles at its own precision (about 1e-12 of the size in
+    float64, where 3.x's ``simplify`` collapsed them at its tolerance), so near-collinear
+    triangles along an intersection curve (three curve vertices on one line, on both
+    surfaces) survive it and ``simplify``, and fail the height test below. Declaring the
+    precision the rest of the pipeline works at lets its degenerate removal collapse them.
+    manifold3d 3.x has no ``with_precision`` and needs nothing.
+    """
+    with_precision = getattr(result, "with_precision", None)
+    if with_precision is None:
+        return result
+    return with_precision(_DEGENERATE_HEIGHT * size)
 
 
 def _boolean(op: manifold3d.OpType, meshes: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
@@ -476,14 +495,13 @@ def _boolean(op: manifold3d.OpType, meshes: Sequence[trimesh.Trimesh]) -> trimes
     for nudge in _NUDGES:
         offset = nudge * size * _NUDGE
         parts = [first, *(_to_manifold(m, offset) for m in meshes[1:])]
-        result = manifold3d.Manifold.batch_boolean(parts, op).simplify(1e-6 * size)
-        raw = result.to_mesh64()
+        result = _at_working_precision(manifold3d.Manifold.batch_boolean(parts, op), size)
+        raw = result.simplify(1e-6 * size).to_mesh64()
         vertices = np.asarray(raw.vert_properties)[:, :3]
         out = trimesh.Trimesh(vertices=vertices, faces=np.asarray(raw.tri_verts), process=False)
         out.merge_vertices()
-        # trimesh (and so repair_mesh) drops faces lower than 1e-8 at unit size; the caller
-        # checks the finished, canonical mesh exactly, this is the same test at this size
-        degenerate = ~out.nondegenerate_faces(height=1.5e-8 * size)
+        # the caller checks the finished, canonical mesh exactly; this is the same test here
+        degenerate = ~out.nondegenerate_faces(height=_DEGENERATE_HEIGHT * size)
         if not degenerate.any() and out.is_volume:
             return out
     raise RuntimeError(
