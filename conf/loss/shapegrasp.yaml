@@ -9,7 +9,8 @@ lambda_6dof: 10.0
 theta_chamfer: 0.0028        # squared-distance Chamfer, canonical units
 gate: true                   # false: grasp terms from the first step (ablation)
 nn_radius: 0.1               # label transfer radius, Euclidean, canonical units
-top_k: 512                   # the largest top_k BCE values per sample make L_gs
+top_k: null                  # null: L_gs is the BCE over all points; an int: of the top_k largest (the paper's 512)
+pos_weight: null             # weight of the positive BCE term (null: 1)
 d0: 0.1034                   # Panda base -> finger-pad centre (m)
 max_width: ${model.model_config.max_width}
 n_width_bins: ${model.model_config.n_width_bins}

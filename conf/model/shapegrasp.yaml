@@ -8,7 +8,10 @@ model_config:
   embedding_dim: 128
   encoder_point_widths: [64, 128]   # per-point convs 3 -> 64 -> 128, then the global max-pool
   encoder_global_widths: [256, 1024]  # [point 128 | global 128] -> 256 -> 1024 -> max-pool
-  decoder_widths: [512, 1024]       # FC 129 -> 512 -> 1024 -> N * 20
+  decoder: mlp                      # mlp (the paper's) | pointwise (shared per-point MLP, any N)
+  decoder_widths: [512, 1024]       # mlp: FC 129 -> 512 -> 1024 -> N * 20
+  pointwise_width: 128              # pointwise: hidden width of its shared MLPs
+  grasp_offset: true                # pointwise: a per-object grasp logit shared by its points
   n_width_bins: 10
   max_width: 0.08                   # Panda opening (m)
   use_scale: true                   # false: the no-scale ablation

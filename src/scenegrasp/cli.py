@@ -13,10 +13,18 @@ config. Commands with ``bench=True`` return :class:`~scenegrasp.utils.bench.Benc
 the table is printed, ``bench.json`` written to the run folder and ``--json PATH`` (a flag of
 this CLI, not a Hydra override) collects the records of all jobs into one file.
 
+Before a task runs, each job's config is checked: a value of the wrong type for its key
+(``trainer.max_epochs=abc``, see :mod:`scenegrasp.config_types`; for a ``-m`` sweep every value
+of the sweep, before the first job), an interpolation that does not resolve, and an ``out_dir``
+(or, before Hydra makes it, the run folder; or ``--json PATH``'s folder) that is a file, sits
+under one or cannot be written (:func:`scenegrasp.utils.jobs.check_out_dir`) are refused with
+one line naming the key.
+
 Exit status: 0 on success; 1 when a task fails (a :class:`~scenegrasp.config.ScenegraspError`
 is printed as one message, other exceptions with Hydra's shortened traceback) or a config does
-not compose (Hydra's message names the key); 2 for an unknown command or bad CLI flags; 130 on
-Ctrl-C.
+not compose (Hydra's message names the key) or is refused by the checks above; 2 for an unknown
+command or bad CLI flags; 130 on Ctrl-C; 141 when stdout is closed early
+(``scenegrasp --help | head``: the rest is dropped, quietly).
 """
 
 from __future__ import annotations
@@ -40,6 +48,9 @@ log = logging.getLogger("scenegrasp")
 
 PROG = "scenegrasp"
 ROOT_ENV = "SCENEGRASP_ROOT"
+#: exit status when stdout was closed early (128 + SIGPIPE, what a shell shows for a killed
+#: writer of a pipe)
+EXIT_BROKEN_PIPE = 141
 
 
 @dataclass(frozen=True)
@@ -193,6 +204,57 @@ class _RunState:
     errors: list[str] = field(default_factory=list)
     records: list[Any] = field(default_factory=list)
     results: list[Any] = field(default_factory=list)
+    #: type-check baselines by (config name, overrides) they were composed with (a sweep's
+    #: jobs share them)
+    baselines: dict[tuple[str, ...], DictConfig] = field(default_factory=dict)
+
+
+def _silence_stdout() -> None:
+    """After a ``BrokenPipeError``: stdout to /dev/null, so that nothing more (the flush at exit
+    included) fails on it (the recipe of the Python docs, ``signal`` module, SIGPIPE note)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, sys.stdout.fileno())
+        finally:
+            os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # no real stdout (None, or captured)
+        pass
+
+
+class _PipeGuard:
+    """``sys.stdout`` while a command runs: a write or flush to a closed pipe turns stdout into
+    /dev/null and sets :attr:`broken` instead of raising, so that Hydra's own printing
+    (``--cfg``, ``--help``, which it would report as a traceback) and the tasks' tables end
+    quietly too. Everything else is the wrapped stream's."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        if self.broken:
+            return len(text)
+        try:
+            return int(self._stream.write(text))
+        except BrokenPipeError:
+            self._close()
+            return len(text)
+
+    def flush(self) -> None:
+        if self.broken:
+            return
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._close()
+
+    def _close(self) -> None:
+        self.broken = True
+        _silence_stdout()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
 
 
 def _load_task(spec: str) -> Callable[[DictConfig], Any]:
@@ -201,8 +263,65 @@ def _load_task(spec: str) -> Callable[[DictConfig], Any]:
     return getattr(module, attr)
 
 
+def _type_baseline(cmd: Command, hydra_cfg: Any, state: _RunState) -> DictConfig | None:
+    """The job's config composed without the user's value overrides (same group choices), or
+    ``None`` when the job has no value override (nothing to check)."""
+    from hydra import compose
+    from omegaconf import OmegaConf
+
+    from scenegrasp.config_types import baseline_overrides
+
+    def plain(node: Any) -> list[str]:  # the strings as typed: "out_dir=${x}" unresolved
+        values = OmegaConf.to_container(node, resolve=False)
+        assert isinstance(values, list)
+        return [str(v) for v in values]
+
+    kept = baseline_overrides(plain(hydra_cfg.overrides.task), hydra_cfg.runtime.choices.keys())
+    if not kept:
+        return None
+    config_name = str(hydra_cfg.job.config_name or cmd.config)  # --config-name may change it
+    overrides = (config_name, *plain(hydra_cfg.overrides.hydra), *kept[0])
+    if overrides not in state.baselines:
+        try:
+            state.baselines[overrides] = compose(config_name, list(overrides[1:]))
+        except Exception as exc:  # composed once already with more overrides: not expected
+            log.debug("no type check: the baseline config does not compose: %s", exc)
+            return None
+    return state.baselines[overrides]
+
+
+def check_job_config(cmd: Command, cfg: DictConfig, hydra_cfg: Any, state: _RunState) -> None:
+    """Refuse, before the task runs, a job config with a value of the wrong type, an
+    interpolation that does not resolve, or an ``out_dir`` that cannot be written."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    from scenegrasp.config import ConfigError
+    from scenegrasp.config_types import check_config_types
+    from scenegrasp.utils.jobs import check_out_dir
+
+    baseline = _type_baseline(cmd, hydra_cfg, state)
+    if baseline is not None:
+        found = check_config_types(cfg, baseline, cmd.config)
+        found.raise_if_any()
+        for key, value in found.coerced:  # trainer.max_epochs=3.0 -> 3
+            OmegaConf.update(cfg, key, value, merge=False)
+    try:
+        OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    except OmegaConfBaseException as exc:
+        key = getattr(exc, "full_key", None) or "?"
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(
+            f"config key {key} does not resolve: {first}; fix the ${{...}} in {key} (or the "
+            "key it points to)"
+        ) from None
+    out_dir = cfg.get("out_dir") if "out_dir" in cfg else None
+    if out_dir is not None and not isinstance(out_dir, DictConfig | list):
+        check_out_dir(str(out_dir), "out_dir")
+
+
 def _job(cmd: Command, task: Callable[[DictConfig], Any], cfg: DictConfig, state: _RunState) -> Any:
-    """The body of one Hydra job: resolved config, the task, bench outputs."""
+    """The body of one Hydra job: config checks, resolved config, the task, bench outputs."""
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
@@ -212,8 +331,9 @@ def _job(cmd: Command, task: Callable[[DictConfig], Any], cfg: DictConfig, state
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
     state.jobs += 1
-    write_resolved_config(cfg, run_dir / "config.yaml")
     try:
+        check_job_config(cmd, cfg, hydra_cfg, state)
+        write_resolved_config(cfg, run_dir / "config.yaml")
         result = task(cfg)
     except ScenegraspError as exc:
         log.error("%s failed: %s", cmd.words, exc)
@@ -272,12 +392,8 @@ _HYDRA_INFO_CHOICES = frozenset(
 )
 
 
-def order_hydra_args(args: Sequence[str]) -> list[str]:
-    """Flags (with their values) first, then overrides, each in the order given.
-
-    Hydra parses with argparse, which stops taking overrides once a flag came between them
-    (``objects=tiny -m seed=0,1`` fails); moving the flags first makes any order work.
-    """
+def split_hydra_args(args: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``(flags with their values, overrides)`` of Hydra's command line, each in the order given."""
     flags: list[str] = []
     overrides: list[str] = []
     i = 0
@@ -296,7 +412,129 @@ def order_hydra_args(args: Sequence[str]) -> list[str]:
         else:
             overrides.append(arg)
         i += 1
+    return flags, overrides
+
+
+def order_hydra_args(args: Sequence[str]) -> list[str]:
+    """Flags (with their values) first, then overrides, each in the order given.
+
+    Hydra parses with argparse, which stops taking overrides once a flag came between them
+    (``objects=tiny -m seed=0,1`` fails); moving the flags first makes any order work.
+    """
+    flags, overrides = split_hydra_args(args)
     return [*flags, *overrides]
+
+
+# Flags with which Hydra prints something and runs no job (nothing to check first).
+_HYDRA_NO_RUN_FLAGS = frozenset(
+    {"--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion", "-sc",
+     "--version"}
+)  # fmt: skip
+
+
+def _literal_dir(value: Any) -> str | None:
+    """The folder part of a path override that Hydra will create: the value itself, or for
+    ``/x/y/run_${now:...}`` the folder before the first interpolation; ``None`` if none."""
+    if not isinstance(value, str) or not value:
+        return None
+    if "${" not in value:
+        return value
+    prefix = value[: value.index("${")]
+    folder = prefix if prefix.endswith("/") else os.path.dirname(prefix)
+    return folder or None
+
+
+def _run_folder_problem(overrides: Sequence[str], multirun: bool) -> str | None:
+    """Why Hydra could not make the run folder (it is a file, under one, or not writable),
+    checked before Hydra makes it (its own error is a traceback); ``None`` if it can."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import ValueType
+
+    from scenegrasp.utils.jobs import check_out_dir
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+    except Exception:  # Hydra reports a bad override itself
+        return None
+    values = {o.key_or_group: o.value() for o in parsed
+              if o.value_type == ValueType.ELEMENT and not o.is_delete()}  # fmt: skip
+    run_key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    root = os.environ.get(ROOT_ENV) or os.getcwd()
+    candidates = [(key, values[key]) for key in (run_key, "paths.log_dir", "paths.root_dir")
+                  if key in values]  # fmt: skip
+    key, value = candidates[0] if candidates else ("paths.log_dir", os.path.join(root, "outputs"))
+    folder = _literal_dir(value)
+    if folder is None:
+        return None
+    try:
+        check_out_dir(folder, key)
+    except ScenegraspError as exc:
+        return str(exc)
+    return None
+
+
+def _sweep_type_problems(cmd: Command, conf: Path, overrides: Sequence[str]) -> list[str]:
+    """Every value of a ``-m`` sweep's value overrides against the command's baseline config
+    (:mod:`scenegrasp.config_types`), before Hydra starts the first job."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from scenegrasp.config_types import baseline_overrides, check_override_values
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+    except Exception:  # Hydra reports a bad override itself
+        return []
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    problems: list[str] = []
+    with initialize_config_dir(config_dir=str(conf), version_base=HYDRA_VERSION_BASE):
+        hydra_app = GlobalHydra.instance().hydra
+        assert hydra_app is not None
+        loader = hydra_app.config_loader
+        groups = {o.key_or_group for o in parsed
+                  if "." not in o.key_or_group and not o.is_hydra_override()
+                  and loader.get_group_options(o.key_or_group)}  # fmt: skip
+        for kept in baseline_overrides(overrides, groups) or []:
+            try:
+                baseline = compose(cmd.config, kept)
+            except Exception:  # Hydra reports it when it composes the jobs
+                continue
+            found = check_override_values(overrides, baseline, groups, cmd.config)
+            problems.extend(p for p in found if p not in problems)
+    return problems
+
+
+def _preflight(cmd: Command, conf: Path, hydra_args: Sequence[str]) -> str | None:
+    """What must be refused before Hydra starts (a one-line message), or ``None``."""
+    flags, overrides = split_hydra_args(hydra_args)
+    names = {f.split("=", 1)[0] for f in flags}
+    if names & _HYDRA_NO_RUN_FLAGS:
+        return None
+    multirun = bool(names & {"-m", "--multirun"})
+    problem = _run_folder_problem(overrides, multirun)
+    if problem:
+        return problem
+    other_config = names & {"--config-name", "-cn", "--config-path", "-cp", "--config-dir", "-cd"}
+    if multirun and not other_config:  # (with another config the jobs' own check still runs)
+        problems = _sweep_type_problems(cmd, conf, overrides)
+        if problems:
+            return "; ".join(problems)
+    return None
+
+
+def _json_path_problem(path: Path) -> str | None:
+    """Why ``--json PATH`` could not be written at the end (checked before any job runs)."""
+    from scenegrasp.utils.jobs import check_out_dir
+
+    if path.is_dir():
+        return f"--json {path} is a folder: give a file path, e.g. --json {path / 'bench.json'}"
+    try:
+        check_out_dir(path.parent, what=f"--json {path}: its folder {path.parent}")
+    except ScenegraspError as exc:
+        return str(exc)
+    return None
 
 
 def run_command(cmd: Command, hydra_args: Sequence[str], json_path: Path | None = None) -> int:
@@ -316,6 +554,10 @@ def run_command(cmd: Command, hydra_args: Sequence[str], json_path: Path | None 
         task = _load_task(cmd.task)
     except (ImportError, AttributeError) as exc:
         print(f"{PROG} {cmd.words}: cannot load its task {cmd.task}: {exc}", file=sys.stderr)
+        return 1
+    problem = _preflight(cmd, conf, hydra_args)
+    if problem:
+        print(f"{PROG} {cmd.words}: {problem}", file=sys.stderr)
         return 1
     state = _RunState()
 
@@ -362,7 +604,29 @@ def run_command(cmd: Command, hydra_args: Sequence[str], json_path: Path | None 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``scenegrasp`` console script; returns the exit status."""
+    """Entry point of the ``scenegrasp`` console script; returns the exit status.
+
+    A stdout closed early (``scenegrasp --help | head``) ends the command quietly with
+    :data:`EXIT_BROKEN_PIPE`: what was left to print goes to /dev/null, no traceback.
+    """
+    saved = sys.stdout
+    guard = _PipeGuard(saved) if saved is not None else None
+    if guard is not None:
+        sys.stdout = guard
+    try:
+        code = _main(argv)
+        if guard is not None:
+            guard.flush()  # a closed pipe shows here, not in the flush at exit
+    except BrokenPipeError:  # written past the guard (sys.stdout.buffer, sys.__stdout__)
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    finally:
+        if sys.stdout is guard:
+            sys.stdout = saved
+    return EXIT_BROKEN_PIPE if guard is not None and guard.broken else code
+
+
+def _main(argv: Sequence[str] | None) -> int:
     _check_registry()
     args = list(sys.argv[1:] if argv is None else argv)
     if not args:
@@ -393,11 +657,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _unknown(rest[0], names, f"'{group}' command", group_usage(group))
         cmd = next(c for c in cmds if c.name == rest[0])
         rest = rest[1:]
+    if any(a == "--experimental-rerun" or a.startswith("--experimental-rerun=") for a in rest):
+        print(f"{PROG} {cmd.words}: --experimental-rerun is refused: it unpickles the run's "
+              "config.pickle, which can run any code; rerun with the run's overrides "
+              "(.hydra/overrides.yaml), or `scenegrasp retest run_dir=<run>`", file=sys.stderr)  # fmt: skip
+        return 2
     split = _split_cli_flags(cmd, rest)
     if isinstance(split, str):
         print(f"{PROG} {cmd.words}: {split}", file=sys.stderr)
         return 2
     json_path, hydra_args = split
+    if json_path is not None:
+        problem = _json_path_problem(json_path)
+        if problem:
+            print(f"{PROG} {cmd.words}: {problem}", file=sys.stderr)
+            return 2
     try:
         return run_command(cmd, hydra_args, json_path)
     except KeyboardInterrupt:

@@ -120,3 +120,23 @@ def checkpoints(tmp_path_factory, tiny_object_set, make_scene_root) -> dict:
         "shape": shape_ckpt,
         "frame": Path(str(prefix)[: -len("_color.png")]),
     }
+
+
+#: Predictor settings that keep every peak of the barely trained tiny network (tests only).
+LOW_THRESHOLDS = {"heatmap_threshold": 0.0, "min_distance": 4, "max_peaks": 6, "gs_threshold": 0.0}
+
+
+@pytest.fixture(scope="session")
+def tiny_predictor(checkpoints):
+    """A :class:`Predictor` of the tiny checkpoints with :data:`LOW_THRESHOLDS` (read-only)."""
+    from scenegrasp.inference.predictor import Predictor
+
+    return Predictor.from_checkpoint(checkpoints["scene"], **LOW_THRESHOLDS)
+
+
+@pytest.fixture(scope="session")
+def tiny_frame(checkpoints):
+    """The first frame of the tiny checkpoints' 160x128 scene root, read (read-only)."""
+    from scenegrasp.nocs.io import read_frame
+
+    return read_frame(checkpoints["frame"], allow_empty=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import fields
 from pathlib import Path
 
@@ -325,3 +326,22 @@ def test_a_task_that_cannot_be_imported_is_a_clean_error(monkeypatch, capsys):
     assert cli.main(["bench", "missing"]) == 1
     err = capsys.readouterr().err
     assert "cannot load its task scenegrasp.no_such:run" in err and "Traceback" not in err
+
+
+class _ClosedPipe:
+    """A stdout whose reader is gone: every write and flush is a BrokenPipeError."""
+
+    def write(self, text):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def flush(self):
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["--version"], ["generate", "--help"]])
+def test_a_closed_stdout_is_exit_141_without_an_error(monkeypatch, capsys, argv):
+    closed = _ClosedPipe()
+    monkeypatch.setattr("sys.stdout", closed)
+    assert cli.main(argv) == cli.EXIT_BROKEN_PIPE
+    assert sys.stdout is closed  # put back as it was
+    assert "Traceback" not in capsys.readouterr().err

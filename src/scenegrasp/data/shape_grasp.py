@@ -173,6 +173,13 @@ class ShapeGraspDataset(Dataset):
         item, k = self.entries[index]
         return item.label_paths[k]
 
+    def label_summaries(self) -> Iterator[tuple[int, float, np.ndarray]]:
+        """``(NOCS class id, scale (m), success (M,))`` of every item, read from its label file
+        (what :class:`~scenegrasp.metrics.grasp_prior.CategoryScalePrior` is fitted on)."""
+        for item, k in self.entries:
+            labels = GraspLabels.load(item.label_paths[k])
+            yield self._class_ids[item.category], float(labels.scale), labels.success
+
     def _check_points_per_file(self, entry: tuple[ObjectItem, int]) -> None:
         item, k = entry
         path = item.label_paths[k]

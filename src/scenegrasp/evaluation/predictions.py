@@ -71,6 +71,7 @@ from scenegrasp.config import ScenegraspError
 from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.objects.categories import CATEGORIES, ID_TO_CATEGORY
 from scenegrasp.utils.io import atomic_path
+from scenegrasp.utils.safe_npz import npz_members, read_npz
 
 __all__ = [
     "FORMAT_VERSION",
@@ -127,6 +128,12 @@ _DTYPES = {
 
 class PredictionFormatError(ScenegraspError, ValueError):
     """Predictions that cannot be evaluated (bad file, shapes, values, frames)."""
+
+
+_EXPECTED = (
+    "expected a scenegrasp predictions .npz (written by PredictionSet.save or scenegrasp "
+    "predict): write it again"
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -388,7 +395,9 @@ def _first(bad: np.ndarray) -> int | None:
 def _check_shapes(arrays: dict[str, np.ndarray], where: _Where) -> None:
     missing = [k for k in _SHAPES if k not in arrays]
     if missing:
-        raise where.fail(f"missing arrays {missing}")
+        raise where.fail(
+            f"missing arrays {missing}: not a complete scenegrasp predictions file; {_EXPECTED}"
+        )
     lengths: dict[str, tuple[int, str]] = {}
     for key, (length, tail, kind) in _SHAPES.items():
         arr = arrays[key]
@@ -603,28 +612,38 @@ def _read_meta(raw: Any, path: Path) -> dict[str, Any]:
     if meta.get("kind") != KIND:
         raise PredictionFormatError(
             f"{path}: not a scenegrasp predictions file (kind {meta.get('kind')!r}, "
-            f"expected {KIND!r})"
+            f"expected {KIND!r}); {_EXPECTED}"
         )
     if meta.get("format_version") != FORMAT_VERSION:
         raise PredictionFormatError(
             f"{path}: predictions format version {meta.get('format_version')!r}, but this "
-            f"scenegrasp reads version {FORMAT_VERSION}"
+            f"scenegrasp reads version {FORMAT_VERSION}: write it again with this version"
         )
     return meta
 
 
 def load_predictions(path: str | os.PathLike[str]) -> PredictionSet:
-    """Read and validate a predictions file (module docstring)."""
+    """Read and validate a predictions file (module docstring).
+
+    The file is read by :func:`scenegrasp.utils.safe_npz.read_npz`: nothing is unpickled (an
+    object array is refused unread), and an archive whose members declare far more than it
+    could hold (a zip bomb) or whose ``.npy`` headers disagree with their declared sizes is
+    refused before anything big is decompressed or allocated."""
     path = Path(path)
     if not path.is_file():
         raise PredictionFormatError(f"{path}: no such predictions file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise PredictionFormatError(f"{path}: not a readable .npz file ({exc})") from exc
+    members = npz_members(path)
+    if members and "meta" not in members:
+        shown = ", ".join(repr(m) for m in members[:6]) + (" ..." if len(members) > 6 else "")
+        raise PredictionFormatError(
+            f"{path}: no 'meta' entry (it holds {shown}): not a scenegrasp predictions file; "
+            f"{_EXPECTED}"
+        )
+    arrays = read_npz(path, {"meta", *_SHAPES}, expected=_EXPECTED, error=PredictionFormatError)
     if "meta" not in arrays:
-        raise PredictionFormatError(f"{path}: no 'meta' entry: not a scenegrasp predictions file")
+        raise PredictionFormatError(
+            f"{path}: no 'meta' entry: not a scenegrasp predictions file; {_EXPECTED}"
+        )
     meta = _read_meta(arrays.pop("meta"), path)
     return _unflatten(_validate_arrays(arrays, str(path)), meta)
 

@@ -27,6 +27,10 @@ to predict: ``scenegrasp retest run_dir=<it>`` re-tests it (and a stage-2 run's 
 metrics under ``eval/<split>`` to that run's W&B / TensorBoard trackers (those of its saved
 ``config.yaml``; :func:`~scenegrasp.training.tracking.log_eval_to_run`). The folder is checked
 before anything is evaluated.
+
+Both folders' ``config.yaml`` are read through :func:`~scenegrasp.utils.safe_config.
+load_saved_config`: a ``_target_`` (or an interpolation resolver) that the project's own configs
+do not use is refused, naming the file and key, before anything is built or evaluated.
 """
 
 from __future__ import annotations
@@ -162,6 +166,10 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
                 "evaluated %d / %d frames (%.1f s)", i + 1, len(root), time.perf_counter() - t0
             )
 
+    if cfg.grasps.enabled and not n_grasp_frames:
+        log.warning("no frame of %s/%s has a _grasps.npz (grasp labels): the grasp table is "
+                    "empty; set grasps.enabled=false for data without them (real NOCS)",
+                    cfg.root, cfg.split)  # fmt: skip
     present = PredictionSet.from_frames([p for p in pred_frames if p is not None],
                                         method="oracle" if use_oracle else "predictions")  # fmt: skip
     if predictions is not None:

@@ -56,6 +56,7 @@ from scipy.spatial.transform import Rotation
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.utils.io import write_text_atomic
+from scenegrasp.utils.worker_lifetime import with_parent_watch
 
 __all__ = [
     "GraspOutcome",
@@ -857,9 +858,8 @@ def check_grasps_parallel(
         with PhysicsGraspChecker(config, gripper) as checker:
             return [checker.check(j.mesh(), j.object_pose, j.grasp_poses, j.widths) for j in jobs]
     ctx = mp.get_context(start_method)
-    with ctx.Pool(
-        min(workers, len(jobs)), initializer=_worker_init, initargs=(config, gripper)
-    ) as pool:
+    initializer, initargs = with_parent_watch(_worker_init, (config, gripper))
+    with ctx.Pool(min(workers, len(jobs)), initializer=initializer, initargs=initargs) as pool:
         return pool.map(_worker_run, jobs, chunksize=1)
 
 

@@ -25,6 +25,7 @@ from scenegrasp.grasps.physics import PhysicsConfig, PhysicsGraspChecker, check_
 from scenegrasp.objects.mesh_io import load_mesh
 from scenegrasp.objects.object_set import ObjectItem, ObjectSet
 from scenegrasp.utils.io import write_json_atomic, write_text_atomic
+from scenegrasp.utils.worker_lifetime import with_parent_watch
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,8 @@ def _results(
         yield from map(_run, tasks)
         return
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init, initargs=(config,)) as pool:
+    initializer, initargs = with_parent_watch(_init, (config,))
+    with ctx.Pool(workers, initializer=initializer, initargs=initargs) as pool:
         yield from pool.imap_unordered(_run, tasks)
 
 

@@ -134,7 +134,11 @@ def _scene_net(cfg: DictConfig, preset: str) -> Any:
 
     if cfg.get("scene_checkpoint"):
         return load_scene_net(str(cfg.scene_checkpoint))[0].eval()
-    return SceneGraspNet(preset_config(preset)).eval()
+    try:
+        config = preset_config(preset)
+    except ValueError as exc:
+        raise ConfigError(f"presets: {' '.join(str(exc).split())}") from exc
+    return SceneGraspNet(config).eval()
 
 
 def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, preset: str

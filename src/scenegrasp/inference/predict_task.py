@@ -5,7 +5,9 @@ Input: ``frame=<prefix>`` (a NOCS-layout frame: ``<prefix>_color.png``, ``<prefi
 K from ``<prefix>_label.json`` or ``intrinsics``), or ``rgb=<png>`` + ``depth=<png|npy>`` +
 ``intrinsics=[fx, fy, cx, cy]`` (or a 3x3 K). A depth PNG is millimetres (uint16 or NOCS bgr8,
 :func:`~scenegrasp.nocs.io.read_depth`); a ``.npy`` follows the predictor's unit rule (uint16
-mm, float m).
+mm, float m), read without unpickling (:func:`~scenegrasp.utils.safe_npz.read_npy`). An
+unreadable colour or depth file is a one-line :class:`~scenegrasp.inference.predictor.
+InputError` naming it and the expected format.
 
 Output, in ``out_dir`` (default the run folder): ``predictions.json`` (readable: per object
 class, score, R, t, scale, size, points, top grasps), ``predictions.npz`` (one-frame
@@ -38,8 +40,9 @@ from scenegrasp.inference.predictor import (
     prepare_depth,
     to_frame_prediction,
 )
-from scenegrasp.nocs.io import read_depth, read_frame
+from scenegrasp.nocs.io import NocsFormatError, read_depth, read_frame
 from scenegrasp.utils.io import write_json_atomic
+from scenegrasp.utils.safe_npz import read_npy
 
 __all__ = ["intrinsics_matrix", "load_inputs", "object_summary", "run_predict"]
 
@@ -64,20 +67,44 @@ def _need_file(path: Any, what: str) -> Path:
     return p
 
 
+RGB_EXPECTED = "expected a colour image file (PNG or JPEG, 8-bit, H x W x 3) that OpenCV reads"
+DEPTH_EXPECTED = (
+    "expected an (H, W) depth map: a .npy of uint16 millimetres or float metres (np.save), or a "
+    "16-bit PNG of millimetres"
+)
+
+
 def _read_rgb(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    """(H, W, 3) uint8 RGB of an image file (grey images are expanded to 3 channels)."""
+    data = np.fromfile(str(path), dtype=np.uint8)
+    if data.size == 0:
+        raise InputError(f"rgb {path} is empty (0 bytes); {RGB_EXPECTED}")
+    try:
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    except cv2.error:
+        img = None
     if img is None:
-        raise InputError(f"rgb {path} is not a readable image")
+        raise InputError(
+            f"rgb {path} is not a readable image (corrupt, truncated or not an image file); "
+            f"{RGB_EXPECTED}"
+        )
     return np.ascontiguousarray(img[..., ::-1])
 
 
 def _read_depth_file(path: Path) -> np.ndarray:
+    """(H, W) float32 metres of a depth ``.npy`` (uint16 mm / float m) or PNG (mm)."""
     if path.suffix.lower() == ".npy":
+        arr = read_npy(path, expected=DEPTH_EXPECTED, error=lambda m: InputError(f"depth {m}"))
+        if arr.size == 0:
+            raise InputError(f"depth {path} is empty (shape {arr.shape}); {DEPTH_EXPECTED}")
         try:
-            return prepare_depth(np.load(path, allow_pickle=False))
+            return prepare_depth(arr)
         except InputError as exc:
-            raise InputError(f"depth {path}: {exc}") from exc
-    return read_depth(path)
+            raise InputError(f"depth {path}: {exc}; {DEPTH_EXPECTED}") from None
+    try:
+        return read_depth(path)
+    except NocsFormatError as exc:
+        raise InputError(f"depth {exc}; {DEPTH_EXPECTED}") from None
 
 
 def load_inputs(cfg: DictConfig) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:

@@ -9,11 +9,16 @@
 One network pass, then ONE batched stage-1 decoder pass for all detected objects
 (:func:`~scenegrasp.models.scene_net.decode.decode_scene`).
 
-**Inputs** (checked, :class:`InputError` naming the rule): ``rgb`` (H, W, 3) uint8 (or float in
-[0, 1]); ``depth`` (H, W): ``uint16`` is millimetres, a float array is metres, 0 = no reading;
-a float depth whose valid (> 0) median exceeds :data:`FLOAT_DEPTH_MM_SUSPECT` (20) looks like
-millimetres and is refused; NaN / inf / negative depth is refused (write 0 for no reading).
-``K`` (3, 3) finite with positive focal lengths.
+**Inputs** (checked, :class:`InputError` naming the argument and the rule): ``rgb`` (H, W, 3)
+uint8 (or float in [0, 1], finite), not empty; ``depth`` (H, W) the same size: the dtype is the
+unit setting: ``uint16`` is millimetres, a float array is metres, 0 = no reading. Refused: a
+depth with no reading at all (all zero), NaN / inf / negative depth (write 0 for no reading), a
+float depth whose valid (> 0) median exceeds :data:`FLOAT_DEPTH_MM_SUSPECT` (20 m: millimetres
+given as metres), a uint16 depth whose readings are all below
+:data:`~scenegrasp.nocs.io.METRES_SUSPECT_MM` (20 mm: metres given as millimetres). ``K``
+(3, 3) finite, positive focal lengths, last row ``[0, 0, 1]``, principal point inside the image
+(:func:`~scenegrasp.nocs.io.intrinsics_problem`). The checks are O(1) plus a min and a max
+over the depth and a median over a 1/16 subsample of it (under 1 ms at 640x480).
 
 **Camera handling.** The network was trained at one intrinsics ``K_train`` and image size
 (:class:`TrainingCamera`; :meth:`Predictor.from_checkpoint` reads it from the training scene
@@ -70,6 +75,7 @@ from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
     load_shapegrasp_checkpoint,
 )
+from scenegrasp.nocs.io import METRES_SUSPECT_MM, intrinsics_problem
 from scenegrasp.objects.categories import ID_TO_CATEGORY
 
 __all__ = [
@@ -127,12 +133,14 @@ def prepare_rgb(rgb: np.ndarray) -> np.ndarray:
     arr = np.asarray(rgb)
     if arr.ndim != 3 or arr.shape[2] != 3:
         raise InputError(f"rgb must have shape (H, W, 3), got {arr.shape}")
+    if arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise InputError(f"rgb is an empty image (shape {arr.shape}): check the image file")
     if arr.dtype == np.uint8:
         return arr.astype(np.float32) / 255.0
     if not np.issubdtype(arr.dtype, np.floating):
         raise InputError(f"rgb must be uint8 or float in [0, 1], got dtype {arr.dtype}")
     if not np.isfinite(arr).all():
-        raise InputError("rgb has NaN or inf values")
+        raise InputError("rgb has NaN or inf values (a float rgb must be finite, in [0, 1])")
     if arr.min(initial=0.0) < 0.0 or arr.max(initial=0.0) > 1.0:
         raise InputError("a float rgb must lie in [0, 1] (pass uint8 for 0-255 values)")
     return arr.astype(np.float32)
@@ -141,44 +149,70 @@ def prepare_rgb(rgb: np.ndarray) -> np.ndarray:
 def prepare_depth(depth: np.ndarray) -> np.ndarray:
     """(H, W) depth -> float32 metres, 0 = no reading.
 
-    ``uint16`` is read as millimetres; a float array as metres (a valid median above
-    :data:`FLOAT_DEPTH_MM_SUSPECT` is refused as millimetres). NaN, inf and negative values are
-    refused (write 0 where there is no reading). A trailing singleton channel is dropped.
+    ``uint16`` is read as millimetres (readings all below
+    :data:`~scenegrasp.nocs.io.METRES_SUSPECT_MM` are refused as metres); a float array as
+    metres (a valid median above :data:`FLOAT_DEPTH_MM_SUSPECT` is refused as millimetres).
+    NaN, inf and negative values are refused (write 0 where there is no reading), and so is a
+    depth without any reading (all zero). A trailing singleton channel is dropped. Cost: a min
+    and a max over the depth (a max only for uint16) and a median over every 4th row and
+    column (over every valid pixel when that sample has none).
     """
     arr = np.asarray(depth)
     if arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[..., 0]
     if arr.ndim != 2:
         raise InputError(f"depth must have shape (H, W), got {arr.shape}")
+    if arr.size == 0:
+        raise InputError(f"depth is an empty image (shape {arr.shape}): check the depth file")
+    no_reading = (
+        "depth is all zero (no reading in any pixel): check the units (uint16 millimetres or "
+        "float metres) and the depth file"
+    )
     if arr.dtype == np.uint16:
+        top = int(arr.max())
+        if top == 0:
+            raise InputError(no_reading)
+        if top < METRES_SUSPECT_MM:
+            raise InputError(
+                f"uint16 depth is read as millimetres, but its largest reading is {top}: this "
+                "looks like metres (pass float metres, or multiply by 1000)"
+            )
         return arr.astype(np.float32) / 1000.0
     if not np.issubdtype(arr.dtype, np.floating):
         raise InputError(
             f"depth must be uint16 (millimetres) or float (metres), got dtype {arr.dtype}"
         )
-    if not np.isfinite(arr).all():
+    low, high = float(arr.min()), float(arr.max())  # NaN propagates through both
+    if not (math.isfinite(low) and math.isfinite(high)):
         raise InputError("depth has NaN or inf values (use 0 for pixels without a reading)")
-    if (arr < 0).any():
-        raise InputError("depth has negative values (use 0 for pixels without a reading)")
-    valid = arr[arr > 0]
-    if valid.size and float(np.median(valid)) > FLOAT_DEPTH_MM_SUSPECT:
+    if low < 0:
         raise InputError(
-            f"float depth is read as metres, but its median is {float(np.median(valid)):g}: "
+            f"depth has negative values (min {low:g}; use 0 for pixels without a reading)"
+        )
+    if high == 0:
+        raise InputError(no_reading)
+    sample = arr[::4, ::4]
+    valid = sample[sample > 0]
+    if valid.size == 0:
+        valid = arr[arr > 0]
+    median = float(np.median(valid))
+    if median > FLOAT_DEPTH_MM_SUSPECT:
+        raise InputError(
+            f"float depth is read as metres, but its median is {median:g}: "
             "this looks like millimetres (divide by 1000, or pass a uint16 array)"
         )
     return arr.astype(np.float32)
 
 
-def check_intrinsics(K: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
-    """(3, 3) pinhole K, finite, ``fx, fy > 0`` -> float64 copy."""
-    arr = np.asarray(K, dtype=np.float64)
-    if arr.shape != (3, 3):
-        raise InputError(f"K must have shape (3, 3), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise InputError("K has NaN or inf values")
-    if not (arr[0, 0] > 0 and arr[1, 1] > 0):
-        raise InputError(f"K must have positive focal lengths, got fx={arr[0, 0]}, fy={arr[1, 1]}")
-    return arr.copy()
+def check_intrinsics(
+    K: np.ndarray | Sequence[Sequence[float]], shape: tuple[int, int] | None = None
+) -> np.ndarray:
+    """(3, 3) pinhole K, finite, ``fx, fy > 0``, last row ``[0, 0, 1]`` (and, for an ``(H, W)``
+    image ``shape``, the principal point inside it) -> float64 copy."""
+    problem = intrinsics_problem(K, shape, "intrinsics K")
+    if problem is not None:
+        raise InputError(problem)
+    return np.array(K, dtype=np.float64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -524,10 +558,13 @@ class Predictor:
         """Check the inputs and bring them into the network's camera (module docstring)."""
         image = prepare_rgb(rgb)
         metres = prepare_depth(depth)
-        Kc = check_intrinsics(K)
         if image.shape[:2] != metres.shape:
-            raise InputError(f"rgb is {image.shape[:2]} but depth is {metres.shape} (H, W)")
+            raise InputError(
+                f"rgb is {image.shape[:2]} but depth is {metres.shape} (H, W): they must be the "
+                "same size (registered to the same camera)"
+            )
         shape = (int(metres.shape[0]), int(metres.shape[1]))
+        Kc = check_intrinsics(K, shape)
         train = self.train_camera
         if train is None or not self.resample:
             if train is not None:

@@ -23,9 +23,13 @@ point takes the labels of its nearest GT point if that point is closer than ``nn
 GT point is paired with its nearest predicted point under the same rule; farther points get no
 label and are left out of every term.
 
-* ``L_gs``: BCE-with-logits in both directions, each the mean of the ``top_k`` largest values of
-  the sample's valid pairs (k capped by their number); ``L_gs`` = mean of the two directions (the
-  one that exists when the other has no pair).
+* ``L_gs``: BCE-with-logits in both directions, each the mean over the sample's valid pairs
+  (``top_k=None``, the default) or, as in the paper, of the ``top_k`` largest values (k capped by
+  their number); ``L_gs`` = mean of the two directions (the one that exists when the other has
+  no pair). Top-k BCE miscalibrates: a score constant within an object settles at
+  ``min(N r / k, 0.5)`` instead of the object's positive rate ``r`` (with k = N/4 that is 0.5 for
+  any r >= 1/8), so the paper's choice is kept only as an ablation. ``pos_weight`` optionally
+  weights the positive term of the BCE.
 * ``L_gw`` (width): on the "positive pairs", cross-entropy of ``width_logits`` against the GT bin
   (optionally weighted per bin). The paper writes BCE between the softmax output and the one-hot
   target: ``BCE = (CE + sum_{j != y} -log(1 - p_j)) / n_bins``. The two are not equal, but both
@@ -83,7 +87,9 @@ class ShapeGraspLossConfig:
         theta_chamfer: gate threshold on the per-sample squared Chamfer distance (canonical).
         gate: False trains the grasp terms from the first step (ablation).
         nn_radius: label-transfer radius, Euclidean, canonical units.
-        top_k: the largest ``top_k`` BCE values per sample and direction make ``L_gs``.
+        top_k: ``None`` (default): ``L_gs`` is the mean BCE over all valid pairs; an int: the
+            mean of the ``top_k`` largest BCE values per sample and direction (the paper's).
+        pos_weight: weight of the positive term of the BCE (``None``: 1).
         d0: gripper base -> finger-pad centre (m), used in eq. 1 for the keypoints.
         max_width: the gripper's maximum opening (m); GT widths outside [0, max_width] are
             rejected as a units check.
@@ -115,7 +121,8 @@ class ShapeGraspLossConfig:
     theta_chamfer: float = 0.0028
     gate: bool = True
     nn_radius: float = 0.1
-    top_k: int = 512
+    top_k: int | None = None
+    pos_weight: float | None = None
     d0: float = PandaGripper.d0
     max_width: float = PandaGripper.max_width
     n_width_bins: int = PandaGripper.n_width_bins
@@ -138,8 +145,16 @@ class ShapeGraspLossConfig:
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         for name in ("top_k", "n_width_bins"):
             value = getattr(self, name)
+            if name == "top_k" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.pos_weight is not None and not (
+            isinstance(self.pos_weight, int | float) and 0.0 < self.pos_weight < float("inf")
+        ):
+            raise ValueError(
+                f"pos_weight must be null or a finite number > 0, got {self.pos_weight!r}"
+            )
         for name in _BOOL_FIELDS:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -447,15 +462,20 @@ def _grasp_terms(
     idx_pg, valid_pg = pick(terms.idx_xy), pick(terms.dist2_xy).detach() < r2  # (B', N)
     idx_gp, valid_gp = pick(terms.idx_yx), pick(terms.dist2_yx).detach() < r2  # (B', M)
 
-    # L_gs: top-k BCE, predicted -> GT and GT -> predicted.
+    # L_gs: BCE (all pairs or top-k), predicted -> GT and GT -> predicted.
+    pos_weight = None if cfg.pos_weight is None else logit.new_tensor(cfg.pos_weight)
     bce_pg = F.binary_cross_entropy_with_logits(
-        logit, gather_points(gt_gs, idx_pg), reduction="none"
+        logit, gather_points(gt_gs, idx_pg), reduction="none", pos_weight=pos_weight
     )
     bce_gp = F.binary_cross_entropy_with_logits(
-        gather_points(logit, idx_gp), gt_gs, reduction="none"
+        gather_points(logit, idx_gp), gt_gs, reduction="none", pos_weight=pos_weight
     )
-    gs1, def1 = masked_topk_mean(bce_pg, valid_pg, cfg.top_k)
-    gs2, def2 = masked_topk_mean(bce_gp, valid_gp, cfg.top_k)
+    if cfg.top_k is None:
+        gs1, def1 = masked_mean(bce_pg, valid_pg)
+        gs2, def2 = masked_mean(bce_gp, valid_gp)
+    else:
+        gs1, def1 = masked_topk_mean(bce_pg, valid_pg, cfg.top_k)
+        gs2, def2 = masked_topk_mean(bce_gp, valid_gp, cfg.top_k)
     # An undefined direction has value 0; average the directions that exist.
     gs_sample = (gs1 + gs2) / (def1.to(gs1.dtype) + def2.to(gs1.dtype)).clamp(min=1)
     loss_gs = mean_over_defined(gs_sample, def1 | def2)

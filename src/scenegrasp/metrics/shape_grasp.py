@@ -29,7 +29,13 @@ the per-category values:
   predicted grasp-success probability of the decoded points against the label of their nearest GT
   point within ``nn_radius`` (points without one are left out), over all points of the group.
   NaN when the group has no positive label.
-* ``gs_acc``: accuracy of ``prob > gs_threshold`` on the same points.
+* ``gs_ap_object``: the mean over objects (samples) of each object's own AP over its points:
+  does the score rank an object's graspable points above its other points? Objects without a
+  positive label are left out; NaN when none has one.
+* ``gs_ece`` / ``gs_brier``: calibration of the probabilities on the same points: the expected
+  calibration error over 15 equal-width probability bins, and the mean squared error.
+* ``gs_acc``: accuracy of ``prob > gs_threshold`` on the same points; ``gs_acc_all_negative``
+  beside it is what "no point is graspable" scores (one minus the positive rate).
 * ``width_acc`` / ``width_acc_1bin``: on decoded points whose transferred label is a GT positive
   (``gt_success = 1`` and ``gt_width_bin >= 0``): arg-max bin == GT bin / within one bin.
 * ``approach_err_deg``: on the same points, mean angle (degrees) between the predicted approach
@@ -62,7 +68,18 @@ if TYPE_CHECKING:
     from scenegrasp.models.shape_grasp_ae import ShapeGraspOutput
 
 CHAMFER_KEYS = ("chamfer", "chamfer_cm")
-GRASP_KEYS = ("gs_ap", "gs_acc", "width_acc", "width_acc_1bin", "approach_err_deg")
+GRASP_KEYS = (
+    "gs_ap",
+    "gs_ap_object",
+    "gs_ece",
+    "gs_brier",
+    "gs_acc",
+    "gs_acc_all_negative",
+    "width_acc",
+    "width_acc_1bin",
+    "approach_err_deg",
+)
+ECE_BINS = 15
 
 _GRASP_BATCH_KEYS = ("scale", "category", "gt_points", "gt_success", "gt_approach", "gt_width_bin")
 
@@ -124,7 +141,8 @@ def dense_grasp_stats(
     Returns:
         Per labelled point (P,): ``gs_prob`` float, ``gs_target`` float {0, 1},
         ``gs_category`` int64. Per sample (B,): ``width_correct``, ``width_correct_1bin``,
-        ``width_count``, ``approach_err_sum`` (degrees), ``approach_count``, ``category``.
+        ``width_count``, ``approach_err_sum`` (degrees), ``approach_count``, ``category``,
+        ``object_ap`` (the sample's own AP; NaN without a positive label).
         The accuracy threshold is applied by :func:`summarize_dense_grasps`.
         ``terms``: the nearest neighbours of (output.points, gt_points), when already computed.
     """
@@ -143,6 +161,9 @@ def dense_grasp_stats(
         output.approach.detach().float(), gather_points(batch["gt_approach"].float(), idx)
     )
     zero = torch.zeros_like(err)
+    object_ap = torch.stack(
+        [average_precision(prob[b][valid[b]], target[b][valid[b]]) for b in range(len(prob))]
+    )
     return {
         "gs_prob": prob[valid],
         "gs_target": target[valid],
@@ -153,6 +174,7 @@ def dense_grasp_stats(
         "approach_err_sum": torch.where(positive, err, zero).sum(dim=1),
         "approach_count": positive.sum(dim=1),
         "category": category,
+        "object_ap": object_ap.to(prob.device),
     }
 
 
@@ -191,6 +213,25 @@ def average_precision(scores: Tensor, targets: Tensor) -> Tensor:
     return binary_average_precision(scores.float(), (targets > 0.5).long())
 
 
+def expected_calibration_error(prob: Tensor, target: Tensor, n_bins: int = ECE_BINS) -> Tensor:
+    """ECE of probabilities (P,) against {0, 1} targets (P,): sum over ``n_bins`` equal-width
+    bins of (points in the bin / P) x |positive rate - mean probability| in the bin; NaN if P = 0."""
+    if prob.numel() == 0:
+        return torch.tensor(float("nan"))
+    p, t = prob.double(), (target > 0.5).double()
+    bins = (p * n_bins).long().clamp(0, n_bins - 1)
+    count = torch.bincount(bins, minlength=n_bins).double()
+    gap = torch.bincount(bins, weights=t, minlength=n_bins) - torch.bincount(
+        bins, weights=p, minlength=n_bins
+    )  # per bin: sum of targets - sum of probabilities = count x (rate - mean prob)
+    return (gap.abs().sum() / count.sum()).float()
+
+
+def _nanmean(values: Tensor) -> Tensor:
+    values = values[~torch.isnan(values)]
+    return values.double().mean().float() if values.numel() else torch.tensor(float("nan"))
+
+
 def summarize_dense_grasps(
     states: Mapping[str, Tensor], gs_threshold: float = 0.5
 ) -> dict[str, Tensor]:
@@ -207,7 +248,15 @@ def summarize_dense_grasps(
             s_sel, p_sel = category == cid, gs_category == cid
         p, t = prob[p_sel], target[p_sel]
         out["gs_ap" + suffix] = average_precision(p, t)
+        out["gs_ap_object" + suffix] = _nanmean(states["object_ap"][s_sel])
+        out["gs_ece" + suffix] = expected_calibration_error(p, t)
+        out["gs_brier" + suffix] = (
+            (p.double() - (t > 0.5).double()).square().mean().float()
+            if p.numel()
+            else torch.tensor(float("nan"))
+        )
         out["gs_acc" + suffix] = _ratio(((p > gs_threshold) == (t > 0.5)), torch.ones_like(p))
+        out["gs_acc_all_negative" + suffix] = _ratio(t <= 0.5, torch.ones_like(p))
         count = states["width_count"][s_sel]
         out["width_acc" + suffix] = _ratio(states["width_correct"][s_sel], count)
         out["width_acc_1bin" + suffix] = _ratio(states["width_correct_1bin"][s_sel], count)
@@ -294,6 +343,7 @@ _GRASP_STATES = (
     "approach_err_sum",
     "approach_count",
     "category",
+    "object_ap",
 )
 
 

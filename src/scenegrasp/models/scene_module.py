@@ -18,7 +18,10 @@
 Hyper-parameters are plain containers; every checkpoint carries a ``"scenegrasp"`` entry with
 the network config (``model_config``) and the run's config, so :func:`load_scene_weights`
 (``init_from``: weights only) and resuming can refuse a checkpoint of another network, naming
-the differing fields and tensors.
+the differing fields and tensors. Files are read by :func:`scenegrasp.utils.checkpoint_io.
+read_checkpoint` (one-line :class:`~scenegrasp.utils.checkpoint_io.CheckpointError` for an
+unreadable or refused file), and a stage-1 checkpoint given in a stage-2 one's place is named
+as such.
 """
 
 from __future__ import annotations
@@ -49,7 +52,12 @@ from scenegrasp.models.shape_grasp_module import (
     _plain,
     _scalar,
     build_optimizers,
+)
+from scenegrasp.utils.checkpoint_io import (
+    SCENE_KIND,
+    CheckpointError,
     read_checkpoint,
+    require_stage,
 )
 
 __all__ = [
@@ -332,7 +340,7 @@ class SceneGraspModule(pl.LightningModule):
         checkpoint[CHECKPOINT_KEY] = {
             "format_version": CHECKPOINT_FORMAT_VERSION,
             "scenegrasp_version": scenegrasp.__version__,
-            "kind": "scenegrasp_net",
+            "kind": SCENE_KIND,
             "model_config": _plain(self.model_config),
             "run_config": self.run_config,
             "train_camera": self.train_camera,
@@ -384,19 +392,26 @@ def _checkpoint_net_config(ckpt: Mapping[str, Any], source: str) -> dict[str, An
     hparams = ckpt.get("hyper_parameters")
     if isinstance(hparams, Mapping) and isinstance(hparams.get("net_config"), Mapping):
         return dict(hparams["net_config"])
-    raise ValueError(f"{source} is not a SceneGrasp-Net checkpoint (no network config)")
+    raise CheckpointError(
+        f"{source} has no network config (no 'scenegrasp' entry or hyper-parameter net_config): "
+        "not a stage-2 checkpoint written by scenegrasp training (scenegrasp train scenegrasp)"
+    )
 
 
 def check_scene_checkpoint_config(
     ckpt: Mapping[str, Any], expected: SceneGraspNetConfig | Mapping[str, Any], source: str
 ) -> None:
-    """Raise ``ValueError`` naming every field where the checkpoint's network config differs."""
+    """Raise :class:`CheckpointError` (a ``ValueError``) naming every field where the
+    checkpoint's network config differs, or saying that it is a stage-1 checkpoint."""
+    require_stage(ckpt, SCENE_KIND, source)
     try:
         diff = net_config_differences(_checkpoint_net_config(ckpt, source), expected)
-    except (TypeError, ValueError) as exc:  # e.g. a stage-1 checkpoint's fields
-        raise ValueError(f"{source} is not a SceneGrasp-Net checkpoint: {exc}") from exc
+    except CheckpointError:
+        raise
+    except (TypeError, ValueError) as exc:  # fields this version does not know
+        raise CheckpointError(f"{source}: its saved network config is unusable: {exc}") from exc
     if diff:
-        raise ValueError(
+        raise CheckpointError(
             f"{source} was trained with a different network config: " + "; ".join(diff)
         )
 
@@ -419,20 +434,38 @@ def load_scene_weights(
     """Load a stage-2 training checkpoint's network weights (only) into ``net``.
 
     Raises:
-        ValueError: the checkpoint holds another network (the differing config fields and the
-            tensors whose shapes differ, are missing or are extra are named), or no weights.
+        CheckpointError: unreadable or refused (:func:`~scenegrasp.utils.checkpoint_io.
+            read_checkpoint`), a stage-1 checkpoint, or it holds another network (the
+            differing config fields and the tensors whose shapes differ, are missing or are
+            extra are named), or no weights.
     """
-    return _load_net_state(net, read_checkpoint(path, map_location), str(path))
+    ckpt = read_checkpoint(path, map_location)
+    require_stage(ckpt, SCENE_KIND, path)
+    return _load_net_state(net, ckpt, str(path))
 
 
 def load_scene_net(
-    path: str | os.PathLike[str], map_location: Any = "cpu"
+    path: str | os.PathLike[str], map_location: Any = "cpu", *, what: str = "checkpoint"
 ) -> tuple[SceneGraspNet, dict[str, Any]]:
     """The network of a stage-2 checkpoint, built from its saved config, with its weights;
-    and the checkpoint (read once, ``weights_only``)."""
-    ckpt = read_checkpoint(path, map_location)
-    source = str(path)
-    net = SceneGraspNet(_net_config(_checkpoint_net_config(ckpt, source)))
+    and the checkpoint (read once, ``weights_only``). ``what`` names the file in messages.
+
+    Raises:
+        CheckpointError: unreadable, refused, a stage-1 checkpoint (said so, with where it
+            goes), no or an unusable saved network config, or weights that do not fit it.
+    """
+    ckpt = read_checkpoint(path, map_location, what=what)
+    source = f"{what} {path}" if what else str(path)
+    require_stage(ckpt, SCENE_KIND, source)
+    saved = _checkpoint_net_config(ckpt, source)
+    try:
+        net = SceneGraspNet(_net_config(saved))
+    except (TypeError, ValueError) as exc:  # ConfigError too: fields this version lacks
+        raise CheckpointError(
+            f"{source}: its saved network config does not build a SceneGrasp-Net "
+            f"({' '.join(str(exc).split())[:300]}); it was written by another scenegrasp "
+            "version or edited"
+        ) from None
     return _load_net_state(net, ckpt, source), ckpt
 
 
@@ -441,7 +474,9 @@ def _load_net_state(net: SceneGraspNet, ckpt: Mapping[str, Any], source: str) ->
         k[len(NET_PREFIX) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(NET_PREFIX)
     }
     if not state:
-        raise ValueError(f"{source} holds no SceneGrasp-Net weights (no '{NET_PREFIX}*' tensors)")
+        raise CheckpointError(
+            f"{source} holds no SceneGrasp-Net weights (no '{NET_PREFIX}*' tensors)"
+        )
     problems = _tensor_problems(net, state)
     if problems:
         try:
@@ -449,7 +484,7 @@ def _load_net_state(net: SceneGraspNet, ckpt: Mapping[str, Any], source: str) ->
         except (TypeError, ValueError):
             fields = []
         more = f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""
-        raise ValueError(
+        raise CheckpointError(
             f"cannot load the weights of {source}: "
             + (f"network config differs: {'; '.join(fields)}; " if fields else "")
             + "tensors: " + "; ".join(problems[:8]) + more

@@ -20,10 +20,12 @@ with ``.to(...)``; the scale is cast to the embedding's device and dtype.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from torch import Tensor, nn
 
 from scenegrasp.models.components.pointnet import PointNetEncoder, check_points
+from scenegrasp.models.components.pointwise_decoder import PointwiseShapeGraspDecoder
 from scenegrasp.models.components.shape_grasp_decoder import (
     SCALE_INPUTS,
     ShapeGraspDecoder,
@@ -31,7 +33,10 @@ from scenegrasp.models.components.shape_grasp_decoder import (
     gram_schmidt,
 )
 
-__all__ = ["ShapeGraspAE", "ShapeGraspAEConfig", "ShapeGraspOutput", "gram_schmidt"]
+__all__ = ["DECODERS", "ShapeGraspAE", "ShapeGraspAEConfig", "ShapeGraspOutput", "gram_schmidt"]
+
+#: ``mlp``: the paper's fully connected decoder; ``pointwise``: one MLP shared by all points.
+DECODERS = ("mlp", "pointwise")
 
 
 @dataclass(frozen=True)
@@ -44,7 +49,13 @@ class ShapeGraspAEConfig:
         embedding_dim: E, the shape-grasp embedding.
         encoder_point_widths: per-point convolutions before the first global max-pool.
         encoder_global_widths: per-point convolutions after concatenating that global feature.
-        decoder_widths: hidden fully connected layers of the decoder.
+        decoder: ``"mlp"`` (the paper's: fully connected, N fixed by the weights) or
+            ``"pointwise"`` (a template folded by MLPs shared by all points, any N at run
+            time; ``components/pointwise_decoder.py``).
+        decoder_widths: hidden fully connected layers of the ``mlp`` decoder.
+        pointwise_width: hidden width of the ``pointwise`` decoder.
+        grasp_offset: the ``pointwise`` decoder adds a per-object grasp logit, shared by all
+            of the object's points, predicted from the embedding and the scale.
         n_width_bins: equal width bins over [0, max_width].
         max_width: the gripper's maximum opening (m), Panda 0.08.
         use_scale: ``False`` is the ablation whose decoder sees the embedding alone.
@@ -60,7 +71,10 @@ class ShapeGraspAEConfig:
     embedding_dim: int = 128
     encoder_point_widths: tuple[int, ...] = (64, 128)
     encoder_global_widths: tuple[int, ...] = (256, 1024)
+    decoder: str = "mlp"
     decoder_widths: tuple[int, ...] = (512, 1024)
+    pointwise_width: int = 128
+    grasp_offset: bool = True
     n_width_bins: int = 10
     max_width: float = 0.08
     use_scale: bool = True
@@ -74,7 +88,9 @@ class ShapeGraspAEConfig:
             if not value or min(value) < 1:
                 raise ValueError(f"{name} must be a non-empty list of positive ints, got {value}")
             object.__setattr__(self, name, value)
-        for name in ("n_points", "embedding_dim", "n_width_bins"):
+        if self.decoder not in DECODERS:
+            raise ValueError(f"decoder must be one of {DECODERS}, got {self.decoder!r}")
+        for name in ("n_points", "embedding_dim", "n_width_bins", "pointwise_width"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -100,17 +116,23 @@ class ShapeGraspAE(nn.Module):
             embedding_dim=config.embedding_dim,
             check_values=config.check_inputs,
         )
-        self.decoder = ShapeGraspDecoder(
-            embedding_dim=config.embedding_dim,
-            n_points=config.n_points,
-            widths=config.decoder_widths,
-            n_width_bins=config.n_width_bins,
-            max_width=config.max_width,
-            use_scale=config.use_scale,
-            scale_input=config.scale_input,
-            scale_reference=config.scale_reference,
-            check_values=config.check_inputs,
-        )
+        common: dict[str, Any] = {
+            "embedding_dim": config.embedding_dim,
+            "n_points": config.n_points,
+            "n_width_bins": config.n_width_bins,
+            "max_width": config.max_width,
+            "use_scale": config.use_scale,
+            "scale_input": config.scale_input,
+            "scale_reference": config.scale_reference,
+            "check_values": config.check_inputs,
+        }
+        self.decoder: ShapeGraspDecoder | PointwiseShapeGraspDecoder
+        if config.decoder == "pointwise":
+            self.decoder = PointwiseShapeGraspDecoder(
+                width=config.pointwise_width, grasp_offset=config.grasp_offset, **common
+            )
+        else:
+            self.decoder = ShapeGraspDecoder(widths=config.decoder_widths, **common)
 
     def encode(self, points: Tensor) -> Tensor:
         """(B, N_in, 3) canonical points, any N_in >= 1 -> (B, E) embedding."""

@@ -18,14 +18,17 @@
 Only plain containers are saved as hyper-parameters (``hparams.yaml``, the checkpoint's
 ``hyper_parameters``): no pickled Python objects, so a checkpoint loads with
 ``torch.load(weights_only=True)``. Every checkpoint also carries a ``"scenegrasp"`` entry with
-the model config, the package version and, when the training task set it, the run's resolved
-config.
+the model config, ``kind: shape_grasp``, the package version and, when the training task set
+it, the run's resolved config.
 
-Loading: :func:`load_shapegrasp_checkpoint` rebuilds the module from a checkpoint and, given the
-model config you expect, refuses one made with another (``ValueError`` naming every differing
-field); :func:`load_shapegrasp_weights` loads a checkpoint's weights into an existing
-:class:`ShapeGraspAE`, with an error listing the tensors whose shapes differ. Nothing here
-mentions a device: Lightning places the module, the metrics move with it.
+Loading (files are read by :func:`scenegrasp.utils.checkpoint_io.read_checkpoint`: one-line
+errors for unreadable, refused or foreign files): :func:`load_shapegrasp_checkpoint` rebuilds
+the module from a checkpoint and, given the model config you expect, refuses one made with
+another (:class:`~scenegrasp.utils.checkpoint_io.CheckpointError`, a ``ValueError``, naming
+every differing field) or a stage-2 checkpoint (saying so); :func:`load_shapegrasp_weights`
+loads a checkpoint's weights into an existing :class:`ShapeGraspAE`, with an error listing the
+tensors whose shapes differ. Nothing here mentions a device: Lightning places the module, the
+metrics move with it.
 """
 
 from __future__ import annotations
@@ -34,22 +37,29 @@ import dataclasses
 import functools
 import os
 from collections.abc import Callable, Iterable, Mapping
-from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
-import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 
 import scenegrasp
 from scenegrasp.config import dataclass_from_config
 from scenegrasp.losses.shape_grasp import ShapeGraspLossConfig, shape_grasp_loss
+from scenegrasp.metrics.grasp_prior import CategoryScalePrior
 from scenegrasp.metrics.shape_grasp import ShapeGraspMetric
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
+from scenegrasp.utils.checkpoint_io import (
+    CHECKPOINT_KEY,
+    SHAPE_KIND,
+    CheckpointError,
+    read_checkpoint,
+    require_stage,
+)
 
 __all__ = [
     "CHECKPOINT_KEY",
+    "CheckpointError",
     "ShapeGraspModule",
     "check_checkpoint_model_config",
     "checkpoint_model_config",
@@ -59,8 +69,8 @@ __all__ = [
     "read_checkpoint",
 ]
 
-#: Key of the scenegrasp entry in a checkpoint (format version, model config, run config).
-CHECKPOINT_KEY = "scenegrasp"
+#: Version of the scenegrasp entry of a checkpoint (:data:`CHECKPOINT_KEY`: format version,
+#: kind, model config, run config).
 CHECKPOINT_FORMAT_VERSION = 1
 #: Model-config fields that do not change the network or its weights (not compared on load).
 RUNTIME_ONLY_FIELDS = frozenset({"check_inputs"})
@@ -214,6 +224,11 @@ class ShapeGraspModule(pl.LightningModule):
         self.model = ShapeGraspAE(self.model_config)
         self.val_metrics = ShapeGraspMetric(**metric_kwargs)
         self.test_metrics = ShapeGraspMetric(**metric_kwargs)
+        # the category x scale prior scored on the same points, logged as <split>/prior_<key>
+        self.val_prior_metrics = ShapeGraspMetric(**metric_kwargs)
+        self.test_prior_metrics = ShapeGraspMetric(**metric_kwargs)
+        #: fitted on the training labels when fitting or testing starts (None: not logged)
+        self.grasp_prior: CategoryScalePrior | None = None
         #: the run's resolved config (plain dict), saved into checkpoints; set by the train task
         self.run_config: dict[str, Any] | None = None
 
@@ -261,7 +276,31 @@ class ShapeGraspModule(pl.LightningModule):
             batch_size=self._batch_size(batch),
             sync_dist=True,
         )
-        self._metrics(split).update(output.detach(), batch)
+        output = output.detach()
+        self._metrics(split).update(output, batch)
+        if self.grasp_prior is not None:
+            prior = self.grasp_prior.logit(batch["category"], batch["scale"]).to(output.grasp_logit)
+            as_prior = dataclasses.replace(
+                output, grasp_logit=prior[:, None].expand_as(output.grasp_logit)
+            )
+            self._prior_metrics(split).update(as_prior, batch)
+
+    def _fit_grasp_prior(self) -> None:
+        """The category x scale prior of the datamodule's training labels, once."""
+        if self.grasp_prior is not None:
+            return
+        datamodule = getattr(self._trainer, "datamodule", None) if self._trainer else None
+        make = getattr(datamodule, "_dataset", None)
+        train = make("train") if callable(make) else None
+        if train is None or not hasattr(train, "label_summaries"):
+            return
+        self.grasp_prior = CategoryScalePrior.fit(train.label_summaries())
+
+    def on_fit_start(self) -> None:
+        self._fit_grasp_prior()
+
+    def on_test_start(self) -> None:
+        self._fit_grasp_prior()
 
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
         self._eval_step(batch, "val")
@@ -272,6 +311,9 @@ class ShapeGraspModule(pl.LightningModule):
     def _metrics(self, split: str) -> ShapeGraspMetric:
         return self.val_metrics if split == "val" else self.test_metrics
 
+    def _prior_metrics(self, split: str) -> ShapeGraspMetric:
+        return self.val_prior_metrics if split == "val" else self.test_prior_metrics
+
     def _log_metrics(self, split: str) -> None:
         metric = self._metrics(split)
         if not metric.update_called:  # e.g. limit_val_batches=0
@@ -279,6 +321,12 @@ class ShapeGraspModule(pl.LightningModule):
         values = metric.compute()  # synced across processes by torchmetrics
         self.log_dict({f"{split}/{k}": _scalar(v) for k, v in values.items()}, sync_dist=False)
         metric.reset()
+        prior = self._prior_metrics(split)
+        if prior.update_called:
+            values = prior.compute()
+            self.log_dict({f"{split}/prior_{k}": _scalar(v) for k, v in values.items()
+                           if k.startswith("gs_")}, sync_dist=False)  # fmt: skip
+            prior.reset()
 
     def on_validation_epoch_end(self) -> None:
         self._log_metrics("val")
@@ -295,6 +343,7 @@ class ShapeGraspModule(pl.LightningModule):
         checkpoint[CHECKPOINT_KEY] = {
             "format_version": CHECKPOINT_FORMAT_VERSION,
             "scenegrasp_version": scenegrasp.__version__,
+            "kind": SHAPE_KIND,
             "model_config": _plain(self.model_config),
             "run_config": self.run_config,
         }
@@ -311,20 +360,6 @@ def _scalar(value: Any) -> Tensor | float:
 # --------------------------------------------------------------------------------------------
 
 
-def read_checkpoint(path: str | os.PathLike[str], map_location: Any = "cpu") -> dict[str, Any]:
-    """Load a Lightning checkpoint file (``weights_only``: no code runs), with clear errors."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # pickle/zip errors: truncated or not a checkpoint
-        raise ValueError(f"{path} is not a readable checkpoint: {exc}") from exc
-    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
-        raise ValueError(f"{path} is not a Lightning checkpoint (no 'state_dict')")
-    return ckpt
-
-
 def checkpoint_model_config(ckpt: Mapping[str, Any], source: str = "checkpoint") -> dict[str, Any]:
     """The model config saved in a checkpoint (a plain dict of :class:`ShapeGraspAEConfig` fields)."""
     entry = ckpt.get(CHECKPOINT_KEY)
@@ -333,7 +368,10 @@ def checkpoint_model_config(ckpt: Mapping[str, Any], source: str = "checkpoint")
     hparams = ckpt.get("hyper_parameters")
     if isinstance(hparams, Mapping) and isinstance(hparams.get("model_config"), Mapping):
         return dict(hparams["model_config"])
-    raise ValueError(f"{source} is not a scenegrasp shape-grasp checkpoint (no model config)")
+    raise CheckpointError(
+        f"{source} has no model config (no 'scenegrasp' entry or hyper-parameter model_config): "
+        "not a stage-1 checkpoint written by scenegrasp training (scenegrasp train shapegrasp)"
+    )
 
 
 def _normalised_fields(config: ShapeGraspAEConfig | Mapping[str, Any]) -> dict[str, Any]:
@@ -372,10 +410,12 @@ def check_checkpoint_model_config(
     expected: ShapeGraspAEConfig | Mapping[str, Any],
     source: str = "checkpoint",
 ) -> None:
-    """Raise ``ValueError`` naming every field where the checkpoint's model config differs."""
+    """Raise :class:`CheckpointError` (a ``ValueError``) naming every field where the
+    checkpoint's model config differs, or saying that it is a stage-2 checkpoint."""
+    require_stage(ckpt, SHAPE_KIND, source)
     diff = model_config_differences(checkpoint_model_config(ckpt, source), expected)
     if diff:
-        raise ValueError(
+        raise CheckpointError(
             f"{source} was trained with a different model config ({len(diff)} field"
             f"{'s' if len(diff) > 1 else ''} differ): " + "; ".join(diff)
         )
@@ -385,6 +425,8 @@ def load_shapegrasp_checkpoint(
     path: str | os.PathLike[str],
     expected_model_config: ShapeGraspAEConfig | Mapping[str, Any] | None = None,
     map_location: Any = "cpu",
+    *,
+    what: str = "checkpoint",
 ) -> ShapeGraspModule:
     """Rebuild a :class:`ShapeGraspModule` from a checkpoint written by training.
 
@@ -393,12 +435,19 @@ def load_shapegrasp_checkpoint(
         expected_model_config: when given, the checkpoint's model config must match it (except
             :data:`RUNTIME_ONLY_FIELDS`), else ``ValueError`` naming the fields that differ.
         map_location: where the tensors are loaded (``"cpu"``; the module can be moved later).
+        what: how the file is named in messages (e.g. ``"shape_checkpoint"``).
 
     Returns:
         the module in eval mode, its hyper-parameters those of the checkpoint.
+
+    Raises:
+        CheckpointError: unreadable or refused (:func:`~scenegrasp.utils.checkpoint_io.
+            read_checkpoint`), a stage-2 checkpoint, no or an unusable saved config, other
+            sizes than ``expected_model_config`` or than its own saved config.
     """
-    ckpt = read_checkpoint(path, map_location)
-    source = str(path)
+    ckpt = read_checkpoint(path, map_location, what=what)
+    source = f"{what} {path}" if what else str(path)
+    require_stage(ckpt, SHAPE_KIND, source)
     if expected_model_config is not None:
         check_checkpoint_model_config(ckpt, expected_model_config, source)
     hparams = ckpt.get("hyper_parameters")
@@ -412,7 +461,13 @@ def load_shapegrasp_checkpoint(
         "scheduler_interval",
         "metrics",
     }
-    module = ShapeGraspModule(**{k: v for k, v in hparams.items() if k in known})
+    try:
+        module = ShapeGraspModule(**{k: v for k, v in hparams.items() if k in known})
+    except (TypeError, ValueError) as exc:  # ConfigError too: fields this version lacks
+        raise CheckpointError(
+            f"{source}: its saved hyper-parameters do not build a shape-grasp module "
+            f"({_one_line(exc)}); it was written by another scenegrasp version or edited"
+        ) from None
     _load_state(module, ckpt["state_dict"], source)
     entry = ckpt.get(CHECKPOINT_KEY)
     if isinstance(entry, Mapping):
@@ -426,15 +481,17 @@ def load_shapegrasp_weights(
     """Load a training checkpoint's auto-encoder weights into ``model`` (an existing network).
 
     Raises:
-        ValueError: the checkpoint's network has other sizes than ``model`` (the message gives
-            the differing config fields and tensor shapes) or other parameters.
+        CheckpointError: unreadable, a stage-2 checkpoint, or the checkpoint's network has
+            other sizes than ``model`` (the message gives the differing config fields and
+            tensor shapes) or other parameters.
     """
     ckpt = read_checkpoint(path, map_location)
     source = str(path)
+    require_stage(ckpt, SHAPE_KIND, source)
     prefix = "model."
     state = {k[len(prefix) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
     if not state:
-        raise ValueError(f"{source} holds no auto-encoder weights (no '{prefix}*' tensors)")
+        raise CheckpointError(f"{source} holds no auto-encoder weights (no '{prefix}*' tensors)")
     try:
         saved_config = checkpoint_model_config(ckpt, source)
     except ValueError:
@@ -443,7 +500,7 @@ def load_shapegrasp_weights(
         diff = model_config_differences(saved_config, model.config)
         if diff:
             detail = _shape_mismatches(model, state)
-            raise ValueError(
+            raise CheckpointError(
                 f"{source} does not fit this model: "
                 + "; ".join(diff)
                 + (f" (tensors: {'; '.join(detail[:6])})" if detail else "")
@@ -474,8 +531,13 @@ def _load_state(module: nn.Module, state: Mapping[str, Tensor], source: str) -> 
             parts.append(f"missing from the checkpoint: {_few(missing)}")
         if unexpected:
             parts.append(f"not in the model: {_few(unexpected)}")
-        raise ValueError(f"cannot load the weights of {source}: " + " | ".join(parts))
+        raise CheckpointError(f"cannot load the weights of {source}: " + " | ".join(parts))
     module.load_state_dict(state, strict=True)
+
+
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _few(names: Iterable[str], n: int = 6) -> str:

@@ -13,7 +13,9 @@ A frame is the set of files ``<prefix>_*`` where ``prefix`` is ``<split dir>/<sc
       (``img[..., 1] * 256 + img[..., 2]``; B unused), with :data:`BGR8_NO_READING` (32001)
       or ``0`` meaning no reading (NOCS CAMERA).
 
-    In memory: float32 metres, 0 = no reading.
+    In memory: float32 metres, 0 = no reading. A depth with no reading at all (every pixel 0 or
+    "no reading") is refused, as is one whose readings are all below :data:`METRES_SUSPECT_MM`
+    (metres written into a millimetre file).
 ``<prefix>_mask.png``
     8-bit instance ids, :data:`~scenegrasp.nocs.frame.BACKGROUND_ID` (255) = background. A
     3-channel file is accepted (channel 2, as NOCS reads it).
@@ -40,6 +42,11 @@ A frame is the set of files ``<prefix>_*`` where ``prefix`` is ``<split dir>/<sc
     ids, with the same class and model). Pose convention: ``p_cam = t + R @ (scale * p_can)``.
 ``<prefix>_depth_clean.png`` (ours only, optional)
     noiseless depth, uint16 millimetres.
+
+Intrinsics (the label's, or those given to :func:`read_frame`) must be a finite 3x3 pinhole K
+with ``fx, fy > 0``, last row ``[0, 0, 1]`` and the principal point inside the image
+(``-0.5 <= cx <= W - 0.5``, the same for ``cy``; pixel centres are integer coordinates):
+:func:`intrinsics_problem`.
 
 Every file is written atomically (temp file in the same folder + ``os.replace``). Every problem
 with a file raises :class:`NocsFormatError` naming the file and the problem.
@@ -69,6 +76,7 @@ __all__ = [
     "METRES_SUSPECT_MM",
     "NocsFormatError",
     "frame_files",
+    "intrinsics_problem",
     "read_depth",
     "read_frame",
     "read_meta",
@@ -107,6 +115,48 @@ def frame_files(prefix: str | os.PathLike[str]) -> dict[str, Path]:
     """The paths of a frame's files by kind (see :data:`FRAME_SUFFIXES`)."""
     prefix = Path(prefix)
     return {k: prefix.with_name(prefix.name + s) for k, s in FRAME_SUFFIXES.items()}
+
+
+_K_ENTRIES = {(0, 0): "fx", (1, 1): "fy", (0, 2): "cx", (1, 2): "cy"}
+
+
+def intrinsics_problem(
+    K: Any, shape: tuple[int, int] | None = None, key: str = "intrinsics"
+) -> str | None:
+    """What is wrong with a pinhole K (for an ``(H, W)`` image when ``shape`` is given), or
+    ``None``. The text names ``key`` and the entry (``key[0][0]`` ...): callers prefix the file
+    or argument. O(1)."""
+    try:
+        arr = np.asarray(K, dtype=np.float64)
+    except (TypeError, ValueError):
+        return f"{key} is not numeric: {K!r}"
+    if arr.shape != (3, 3):
+        return f"{key} must have shape (3, 3), got {arr.shape}"
+    bad = np.argwhere(~np.isfinite(arr))
+    if len(bad):
+        i, j = (int(x) for x in bad[0])
+        name = _K_ENTRIES.get((i, j))
+        what = f"{key}[{i}][{j}]" + (f" ({name})" if name else "")
+        return f"{key} has NaN or inf values: {what} is {arr[i, j]}"
+    fx, fy = float(arr[0, 0]), float(arr[1, 1])
+    if not (fx > 0 and fy > 0):
+        return (
+            f"{key} must have positive focal lengths, got fx={fx:g} ({key}[0][0]), "
+            f"fy={fy:g} ({key}[1][1]) (pixels)"
+        )
+    if not np.array_equal(arr[2], [0.0, 0.0, 1.0]):
+        return f"{key} must have the last row [0, 0, 1] (a pinhole K), got {arr[2].tolist()}"
+    if shape is not None:
+        h, w = int(shape[0]), int(shape[1])
+        cx, cy = float(arr[0, 2]), float(arr[1, 2])
+        if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+            return (
+                f"{key} principal point (cx, cy) = ({cx:g}, {cy:g}) ({key}[0][2], {key}[1][2]) "
+                f"lies outside the {w}x{h} image (width x height; cx must be in "
+                f"[-0.5, {w - 0.5:g}], cy in [-0.5, {h - 0.5:g}]): these intrinsics do not "
+                "belong to this image"
+            )
+    return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -362,7 +412,8 @@ def read_depth(path: str | os.PathLike[str], encoding: str = "auto") -> np.ndarr
 
     Raises:
         NocsFormatError: missing/corrupt file, a float or single-channel 8-bit image, an
-            encoding other than the requested one, or readings that look like metres.
+            encoding other than the requested one, no reading at all (all zero), or readings
+            that look like metres.
     """
     path = Path(path)
     if encoding not in ("auto", *DEPTH_ENCODINGS):
@@ -388,9 +439,14 @@ def read_depth(path: str | os.PathLike[str], encoding: str = "auto") -> np.ndarr
         )
     if encoding != "auto" and found != encoding:
         raise NocsFormatError(f"{path}: depth is {found}-encoded, expected {encoding}")
+    if not mm.any():
+        raise NocsFormatError(
+            f"{path}: depth is all zero (no reading in any pixel): check the units (millimetres "
+            "expected; metres would round to 0) and the file"
+        )
     hint = _metres_hint(mm)
     if hint:
-        raise NocsFormatError(f"{path}: depth{hint}")
+        raise NocsFormatError(f"{path}: depth{hint.replace('; ', ': ', 1)} (write metres x 1000)")
     return (mm.astype(np.float32) / np.float32(1000.0)).astype(np.float32)
 
 
@@ -605,6 +661,8 @@ def read_frame(
     meta_format: str = "auto",
     allow_empty: bool = False,
     frame_id: str | None = None,
+    image_size: tuple[int, int] | None = None,
+    image_size_source: str = "the camera's image size",
 ) -> NocsFrame:
     """Read one frame's files (see the module docstring) into a :class:`NocsFrame`.
 
@@ -615,6 +673,8 @@ def read_frame(
         meta_format: ``"auto"``, ``"camera"`` or ``"real"``.
         allow_empty: accept a frame with no meta instance and no mask id.
         frame_id: id to give the frame; default ``<split>/<scene>/<idx>`` from the path.
+        image_size: (H, W) the images must have (the camera's), or ``None``;
+            ``image_size_source`` says where it comes from, for the message.
 
     Returns:
         the frame; instances in meta order, posed when the label file has poses, with
@@ -623,8 +683,10 @@ def read_frame(
 
     Raises:
         NocsFormatError: a missing or unreadable file, images of different sizes, a depth that
-            looks like metres or is float, a bad meta line, mask ids without a meta line, label
-            and meta disagreeing, no intrinsics, or an empty scene (unless ``allow_empty``).
+            is all zero, looks like metres or is float, a bad meta line, mask ids without a meta
+            line, label and meta disagreeing, no intrinsics or unusable ones
+            (:func:`intrinsics_problem`: the message names the label file and key), or an empty
+            scene (unless ``allow_empty``).
     """
     files = frame_files(prefix)
     label = _read_label(files["label"]) if files["label"].is_file() else None
@@ -638,8 +700,11 @@ def read_frame(
         K = _optional_array(label.get("intrinsics"), (3, 3), "intrinsics", str(files["label"]))
         if K is None:
             raise NocsFormatError(f"{files['label']}: has no intrinsics")
+        k_where, k_key = f"{files['label']}", "intrinsics"
     elif intrinsics is not None:
         K = np.asarray(intrinsics, dtype=np.float64)
+        k_where = f"{files['color']} (no {files['label'].name})"
+        k_key = "the given intrinsics"
     else:
         raise NocsFormatError(
             f"{files['meta']}: no intrinsics: the frame has no {files['label'].name} and none "
@@ -648,6 +713,14 @@ def read_frame(
 
     color = _read_color(files["color"])
     shape = color.shape[:2]
+    if image_size is not None and shape != tuple(image_size):
+        raise NocsFormatError(
+            f"{files['color']}: image size {shape[1]}x{shape[0]} differs from "
+            f"{image_size[1]}x{image_size[0]} (width x height), {image_size_source}"
+        )
+    problem = intrinsics_problem(K, shape, k_key)
+    if problem is not None:
+        raise NocsFormatError(f"{k_where}: {problem}")
     depth = read_depth(files["depth"], depth_encoding)
     _check_shape(depth, files["depth"], shape, files["color"])
     mask = _read_mask(files["mask"])

@@ -8,8 +8,29 @@ Layouts (``split`` is the split folder relative to ``root``)::
     <root>/obj_models/{train,val}/<synset>/<model_id>/model.obj      unit-diagonal models
     <root>/obj_models/real_{train,test}/<name>.obj + <name>.txt       REAL models + bbox dims (m)
 
-The per-frame files are described in :mod:`scenegrasp.nocs.io`. Frames are indexed by globbing
-``<root>/<split>/*/*_color.png``; frame ids are ``<split>/<scene>/<idx>``, sorted as strings.
+The per-frame files are described in :mod:`scenegrasp.nocs.io` (plus ours' ``<idx>_grasps.npz``,
+:mod:`scenegrasp.scenes.grasps`). A frame is every ``<root>/<split>/<scene>/<idx>`` with at least
+one of these files; frame ids are ``<split>/<scene>/<idx>``, sorted by scene, then index. When
+the index is built (only the kept frames with ``max_frames``), a frame that has some of its files
+but not all those it needs is an error naming the missing file (it never silently drops out of
+the split):
+
+=================  ==========================================================================
+required           ``_color.png``, ``_depth.png``, ``_mask.png``, ``_meta.txt`` (every flavour);
+                   ``_label.json`` for ``"ours"`` (its intrinsics and poses; unless
+                   ``intrinsics=`` is given); ``_coord.png`` for ``"camera"`` and ``"real"``
+                   when ``recover_poses`` (the poses are recovered from it)
+optional           ``_coord.png`` (ours), ``_depth_clean.png``, ``_grasps.npz`` (ours), and
+                   ``_label.json`` in the other cases: each must be in every frame of the split
+                   or in none (one frame without the ``_grasps.npz`` its split-mates have would
+                   silently drop out of the grasp metrics)
+=================  ==========================================================================
+
+Image size: the images of a frame must be the size of its camera: 640x480 for ``"camera"`` and
+``"real"`` with their default intrinsics; for ``"ours"`` the ``width x height`` of the root's
+``manifest.json`` (``scenes.config.intrinsics``, written by ``scenegrasp generate scenes``) when
+it has one; and the principal point must lie in the image (:func:`scenegrasp.nocs.io.
+intrinsics_problem`).
 
 Flavour ``"auto"``: ``"ours"`` when the split holds ``_label.json`` files, ``"real"`` when the
 split's first folder is ``Real``/``real``, else ``"camera"``. Intrinsics default by flavour
@@ -46,9 +67,14 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from scenegrasp.config import ScenegraspError
+from scenegrasp.config import ConfigError, ScenegraspError
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
-from scenegrasp.nocs.io import FRAME_SUFFIXES, NocsFormatError, frame_files, read_frame
+from scenegrasp.nocs.io import (
+    FRAME_SUFFIXES,
+    NocsFormatError,
+    intrinsics_problem,
+    read_frame,
+)
 from scenegrasp.nocs.pose_recovery import (
     PoseRecoveryError,
     coord_extent_size,
@@ -57,10 +83,13 @@ from scenegrasp.nocs.pose_recovery import (
 )
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.mesh_io import ModelRecord, NocsObjModels
+from scenegrasp.utils.io import read_json
 
 __all__ = [
     "CAMERA_INTRINSICS",
     "FLAVOURS",
+    "FRAME_FILE_SUFFIXES",
+    "NOCS_IMAGE_SIZE",
     "REAL_INTRINSICS",
     "ModelLibrary",
     "NocsRoot",
@@ -74,14 +103,57 @@ CAMERA_INTRINSICS = np.array([[577.5, 0.0, 319.5], [0.0, 577.5, 239.5], [0.0, 0.
 #: NOCS REAL (Structure sensor) pinhole K.
 REAL_INTRINSICS = np.array([[591.0125, 0.0, 322.525], [0.0, 590.16775, 244.11084], [0.0, 0.0, 1.0]])
 FLAVOURS = ("camera", "real", "ours")
-_REQUIRED = ("depth", "mask", "meta")
+#: (H, W) of the NOCS CAMERA and REAL images (their default intrinsics' image size).
+NOCS_IMAGE_SIZE = (480, 640)
+#: Every file a frame may have, by kind: :data:`~scenegrasp.nocs.io.FRAME_SUFFIXES` and ours'
+#: ground-truth grasps.
+FRAME_FILE_SUFFIXES = {**FRAME_SUFFIXES, "grasps": "_grasps.npz"}
+_ALWAYS_REQUIRED = ("color", "depth", "mask", "meta")
 _COLOR_SUFFIX = FRAME_SUFFIXES["color"]
+# Longest suffix first: a file is matched to one kind only.
+_SUFFIX_ORDER = sorted(FRAME_FILE_SUFFIXES.items(), key=lambda item: -len(item[1]))
+
+
+def _frame_groups(names: Sequence[str]) -> dict[str, set[str]]:
+    """The frames among a scene folder's file names: ``{idx: {kinds of its files}}``."""
+    groups: dict[str, set[str]] = {}
+    for name in names:
+        for kind, suffix in _SUFFIX_ORDER:
+            if name.endswith(suffix) and len(name) > len(suffix):
+                groups.setdefault(name[: -len(suffix)], set()).add(kind)
+                break
+    return groups
+
+
+def _manifest_image_size(root: Path) -> tuple[int, int] | None:
+    """(H, W) of a generated root's camera (its ``manifest.json``), ``None`` without one."""
+    path = root / "manifest.json"
+    if not path.is_file():
+        return None
+    try:
+        data = read_json(path)
+    except (OSError, ValueError) as exc:
+        raise NocsFormatError(f"{path}: could not be read ({exc})") from exc
+    if not isinstance(data, dict) or data.get("kind") != "scenegrasp.scenes":
+        return None
+    node: Any = data.get("config")
+    for key in ("scenes", "config", "intrinsics"):
+        node = node.get(key) if isinstance(node, dict) else None
+    if node is None:
+        return None
+    try:
+        h, w = int(node["height"]), int(node["width"])
+    except (KeyError, TypeError, ValueError):
+        raise NocsFormatError(
+            f"{path}: scenes.config.intrinsics has no integer width and height ({node!r})"
+        ) from None
+    return h, w
 
 
 def default_intrinsics(flavour: str) -> np.ndarray | None:
     """(3, 3) K of a flavour; ``None`` for ``"ours"`` (the label files hold it)."""
     if flavour not in FLAVOURS:
-        raise ValueError(f"unknown flavour {flavour!r}; use one of {', '.join(FLAVOURS)}")
+        raise ConfigError(f"unknown flavour {flavour!r}; use one of {', '.join(FLAVOURS)}")
     if flavour == "camera":
         return CAMERA_INTRINSICS.copy()
     if flavour == "real":
@@ -174,8 +246,10 @@ class NocsRoot:
             ``<root>/obj_models`` if it exists. Needed for REAL scales, mesh sizes and
             :meth:`load_canonical_points`.
         intrinsics: (3, 3) K replacing the flavour's default (ours: used only for frames
-            without a label file).
-        recover_poses: recover the poses of instances that have none.
+            without a label file, which then need not have one); a finite pinhole K with
+            positive focal lengths.
+        recover_poses: recover the poses of instances that have none (``"camera"`` and
+            ``"real"``: every frame then needs its ``_coord.png``).
         categories: category names whose instances carry labels; instances of other categories
             stay in the frame without pose and with ``extra["ignored"] = True``. ``None``: all.
         max_frames: keep only the first ``max_frames`` frames (in sorted order).
@@ -184,9 +258,12 @@ class NocsRoot:
         mesh_cache_size: meshes kept by the LRU cache.
 
     Raises:
-        NocsFormatError: the split folder is missing or holds no frame, or a frame misses its
-            depth, mask or meta file (the message names the missing file).
-        ValueError: unknown flavour or category, or ``max_frames < 1``.
+        NocsFormatError: the split folder is missing or holds no frame, or a frame misses a
+            file it needs (see the module docstring; the message names the missing file).
+            Reading a frame (``root[i]``) raises it for any problem of the frame's files,
+            naming the file.
+        ConfigError: unknown flavour or category, ``max_frames < 1``, or unusable
+            ``intrinsics`` (both are ``ValueError`` too).
     """
 
     def __init__(
@@ -207,37 +284,63 @@ class NocsRoot:
         mesh_cache_size: int = 64,
     ) -> None:
         if flavour not in ("auto", *FLAVOURS):
-            raise ValueError(f"unknown flavour {flavour!r}; use auto, {', '.join(FLAVOURS)}")
+            raise ConfigError(f"unknown flavour {flavour!r}; use auto, {', '.join(FLAVOURS)}")
         if max_frames is not None and max_frames < 1:
-            raise ValueError(f"max_frames must be >= 1 or None, got {max_frames}")
+            raise ConfigError(f"max_frames must be >= 1 or None, got {max_frames}")
+        if intrinsics is not None:
+            problem = intrinsics_problem(intrinsics, None, "intrinsics")
+            if problem is not None:
+                raise ConfigError(f"NocsRoot({root}, {split}): {problem}")
         self.root = Path(root)
         self.split = Path(split).as_posix().strip("/")
         self.split_dir = self.root / self.split
         self.recover_poses = recover_poses
-        self.categories = (
-            None if categories is None else frozenset(get_category(c).name for c in categories)
-        )
+        try:
+            self.categories = (
+                None if categories is None else frozenset(get_category(c).name for c in categories)
+            )
+        except ValueError as exc:
+            raise ConfigError(f"categories: {exc}") from None
         self.seed = int(seed)
         self.ransac_iterations = ransac_iterations
         self.inlier_threshold_m = inlier_threshold_m
         self.min_pixels = min_pixels
-        self._prefixes, has_labels = self._build_index(max_frames)
-        self.frame_ids: list[str] = [
-            f"{self.split}/{p.parent.name}/{p.name}" for p in self._prefixes
-        ]
+        frames = self._scan(max_frames)
+        has_labels = any("label" in kinds for _, kinds in frames)
         self.flavour: str = (
             _detect_flavour(self.split, has_labels) if flavour == "auto" else flavour
         )
+        self._check_complete(frames, given_intrinsics=intrinsics is not None)
+        self._prefixes = [prefix for prefix, _ in frames]
+        self.frame_ids: list[str] = [self._frame_id(p) for p in self._prefixes]
         self.intrinsics: np.ndarray | None = (
             np.asarray(intrinsics, dtype=np.float64)
             if intrinsics is not None
             else default_intrinsics(self.flavour)
         )
+        #: (H, W) every frame's images must have (``None``: not known); and where it is from.
+        self.image_size: tuple[int, int] | None = None
+        self.image_size_source = ""
+        if intrinsics is None and self.flavour in ("camera", "real"):
+            self.image_size = NOCS_IMAGE_SIZE
+            self.image_size_source = (
+                f"NOCS {self.flavour.upper()}'s image size, that of its default intrinsics "
+                "(pass intrinsics= for another camera)"
+            )
+        elif self.flavour == "ours":
+            self.image_size = _manifest_image_size(self.root)
+            self.image_size_source = (
+                f"the image size of {self.root / 'manifest.json'} (scenes.config.intrinsics)"
+            )
         self.models = self._open_models(obj_models, mesh_cache_size)
 
     # ---------------------------------------------------------------------------- index
 
-    def _build_index(self, max_frames: int | None) -> tuple[list[Path], bool]:
+    def _frame_id(self, prefix: Path) -> str:
+        return f"{self.split}/{prefix.parent.name}/{prefix.name}"
+
+    def _scan(self, max_frames: int | None) -> list[tuple[Path, set[str]]]:
+        """Every frame (prefix, kinds of its files), sorted; the first ``max_frames`` only."""
         pattern = f"{self.split_dir}/*/*{_COLOR_SUFFIX}"
         if not self.split_dir.is_dir():
             present = sorted(p.name for p in self.root.iterdir()) if self.root.is_dir() else []
@@ -245,32 +348,58 @@ class NocsRoot:
                 f"split folder {self.split_dir} not found (looked for {pattern}); "
                 f"{self.root} holds: {', '.join(present) or 'nothing (or does not exist)'}"
             )
-        colors = sorted(self.split_dir.glob(f"*/*{_COLOR_SUFFIX}"))
-        if not colors:
+        with os.scandir(self.split_dir) as entries:
+            scenes = sorted(e.name for e in entries if e.is_dir() and not e.name.startswith("."))
+        frames: list[tuple[Path, set[str]]] = []
+        for name in scenes:
+            scene = self.split_dir / name
+            groups = _frame_groups(os.listdir(scene))
+            frames.extend((scene / idx, groups[idx]) for idx in sorted(groups))
+            if max_frames is not None and len(frames) >= max_frames:
+                break
+        if not frames:
             raise NocsFormatError(
                 f"{self.split_dir}: no frames found (looked for {pattern}, i.e. "
-                f"<scene>/<idx>{_COLOR_SUFFIX})"
+                f"<scene>/<idx>{_COLOR_SUFFIX} and the other files of a frame)"
             )
-        if max_frames is not None:
-            colors = colors[:max_frames]
-        listings: dict[Path, set[str]] = {}
-        prefixes = []
-        for color in colors:
-            scene = color.parent
-            if scene not in listings:
-                listings[scene] = set(os.listdir(scene))
-            prefix = color.with_name(color.name[: -len(_COLOR_SUFFIX)])
-            files = frame_files(prefix)
-            for kind in _REQUIRED:
-                if files[kind].name not in listings[scene]:
-                    raise NocsFormatError(
-                        f"{files[kind]}: missing ({kind} file of frame "
-                        f"{self.split}/{scene.name}/{prefix.name}, whose color image exists)"
-                    )
-            prefixes.append(prefix)
-        label_suffix = FRAME_SUFFIXES["label"]
-        has_labels = any(n.endswith(label_suffix) for names in listings.values() for n in names)
-        return prefixes, has_labels
+        return frames[:max_frames] if max_frames is not None else frames
+
+    def _check_complete(self, frames: list[tuple[Path, set[str]]], given_intrinsics: bool) -> None:
+        """Every frame has the files it needs (module docstring), else the first missing one
+        is named."""
+        required = {kind: "" for kind in _ALWAYS_REQUIRED}
+        if self.flavour == "ours" and not given_intrinsics:
+            required["label"] = "; flavour ours reads the frame's intrinsics and poses from it"
+        if self.flavour in ("camera", "real") and self.recover_poses:
+            required["coord"] = (
+                f"; flavour {self.flavour} recovers the poses from this NOCS map "
+                "(recover_poses=False reads frames without poses)"
+            )
+        counts = {kind: 0 for kind in FRAME_FILE_SUFFIXES}
+        for _, kinds in frames:
+            for kind in kinds:
+                counts[kind] += 1
+        everywhere = [k for k in FRAME_FILE_SUFFIXES if k not in required and counts[k]]
+        if self.flavour == "ours" and given_intrinsics and "label" in everywhere:
+            everywhere.remove("label")  # documented: frames without a label use intrinsics=
+        kinds_needed = [*required, *everywhere]
+        for prefix, kinds in frames:
+            if len(kinds) == len(FRAME_FILE_SUFFIXES) or all(k in kinds for k in kinds_needed):
+                continue
+            kind = next(k for k in kinds_needed if k not in kinds)
+            path = prefix.with_name(prefix.name + FRAME_FILE_SUFFIXES[kind])
+            fid = self._frame_id(prefix)
+            if kind in required:
+                has = ", ".join(FRAME_FILE_SUFFIXES[k] for k in FRAME_FILE_SUFFIXES if k in kinds)
+                raise NocsFormatError(
+                    f"{path}: missing ({kind} file of frame {fid}, which has {has}"
+                    f"{required[kind]}): restore it, or delete the frame's other files"
+                )
+            raise NocsFormatError(
+                f"{path}: missing ({kind} file of frame {fid}; {counts[kind]} of the "
+                f"{len(frames)} frames of {self.split} have one, and an optional file must be in "
+                "every frame or in none): restore it (ours: regenerate the scene)"
+            )
 
     def _open_models(
         self, obj_models: str | os.PathLike[str] | NocsObjModels | None, cache_size: int
@@ -304,7 +433,11 @@ class NocsRoot:
             raise IndexError(f"frame index {i} out of range for {len(self)} frames")
         i = i % len(self)
         frame = read_frame(
-            self._prefixes[i], intrinsics=self.intrinsics, frame_id=self.frame_ids[i]
+            self._prefixes[i],
+            intrinsics=self.intrinsics,
+            frame_id=self.frame_ids[i],
+            image_size=self.image_size,
+            image_size_source=self.image_size_source,
         )
         rng = np.random.default_rng([self.seed, zlib.crc32(self.frame_ids[i].encode())])
         frame.instances = [self._labelled(frame, inst, rng) for inst in frame.instances]

@@ -79,6 +79,12 @@ from scenegrasp.utils.io import (
     write_resolved_config,
 )
 from scenegrasp.utils.jobs import out_dir_lock, thread_limits, utc_now, worker_count
+from scenegrasp.utils.worker_lifetime import (
+    ParentWatch,
+    end_with_parent,
+    parent_watch,
+    with_parent_watch,
+)
 
 log = logging.getLogger(__name__)
 
@@ -460,8 +466,9 @@ def _run_pool(
 ) -> list[InstanceTask]:
     """Run tasks in a process pool; returns the tasks left unfinished if the pool broke."""
     left = {t.instance_id: t for t in tasks}
+    initializer, initargs = with_parent_watch(_init_worker, init_args)  # workers die with us
     with ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=init_args
+        max_workers=workers, mp_context=ctx, initializer=initializer, initargs=initargs
     ) as pool:
         futures = {pool.submit(_run_instance, t): t for t in tasks}
         try:
@@ -492,7 +499,11 @@ def _run_pool(
     return list(left.values())
 
 
-def _isolated_child(conn: Any, init_args: tuple[Any, ...], task: InstanceTask) -> None:
+def _isolated_child(
+    conn: Any, init_args: tuple[Any, ...], task: InstanceTask, watch: ParentWatch | None = None
+) -> None:
+    if watch is not None:
+        end_with_parent(*watch)  # a child outliving a killed parent would hold its CPU
     _init_worker(*init_args)
     conn.send(_run_instance(task))
     conn.close()
@@ -507,13 +518,14 @@ def _run_isolated(
 ) -> None:
     """One process per task, ``workers`` at a time: a crash fails only its own instance."""
     queue = list(tasks)
+    watch = parent_watch()
     running: dict[Any, tuple[Any, Any, InstanceTask, float]] = {}  # conn -> (proc, conn, ...)
     try:
         while queue or running:
             while queue and len(running) < workers:
                 task = queue.pop(0)
                 parent, child = ctx.Pipe(duplex=False)
-                proc = ctx.Process(target=_isolated_child, args=(child, init_args, task))
+                proc = ctx.Process(target=_isolated_child, args=(child, init_args, task, watch))
                 proc.start()
                 child.close()
                 running[parent] = (proc, parent, task, time.perf_counter())

@@ -32,6 +32,7 @@ from typing import Literal
 import numpy as np
 import trimesh
 
+from scenegrasp.config import ScenegraspError
 from scenegrasp.objects.canonical import MeshError, canonicalize, repair_mesh
 from scenegrasp.objects.categories import (
     DISTRACTOR,
@@ -65,6 +66,20 @@ _EXPECTED_LAYOUT = (
 )
 _AXIS_NAME = re.compile(r"^([+-]?)([xyz])$")
 _SIMPLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+# --------------------------------------------------------------------------------------------
+# Errors
+# --------------------------------------------------------------------------------------------
+
+
+class MeshInputError(ScenegraspError, MeshError):
+    """A mesh file, or an argument of :func:`import_mesh`, that cannot be used: the one-line
+    message names the file (and the argument). A :class:`MeshError` (so a ``ValueError``) too."""
+
+
+class MeshFileNotFoundError(ScenegraspError, FileNotFoundError):
+    """A mesh file that does not exist (the message names it); a ``FileNotFoundError`` too."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -140,7 +155,7 @@ class ModelRecord:
 def _check_supported(path: Path) -> str:
     suffix = path.suffix.lower()
     if suffix not in SUPPORTED_SUFFIXES:
-        raise ValueError(
+        raise MeshInputError(
             f"{path}: unsupported mesh format {path.suffix or '(no suffix)'!r}; "
             f"supported formats are: {', '.join(SUPPORTED_SUFFIXES)}"
         )
@@ -167,32 +182,47 @@ def load_mesh(path: str | os.PathLike[str]) -> trimesh.Trimesh:
         mesh with vertices (V, 3) float64 and faces (F, 3) int64, F >= 1.
 
     Raises:
-        FileNotFoundError: ``path`` does not exist.
-        ValueError: the suffix is not supported (the message lists the supported ones).
-        MeshError: the file is empty, unreadable, corrupt or holds no triangles.
+        MeshFileNotFoundError: ``path`` does not exist (a ``FileNotFoundError``).
+        MeshInputError: the suffix is not supported (the message lists the supported ones), or
+            the file is empty, unreadable, corrupt, holds no triangles or non-finite vertices
+            (a ``MeshError``, so a ``ValueError``). Every message names the file.
     """
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"mesh file not found: {path}")
+        raise MeshFileNotFoundError(f"mesh file not found: {path} (check the path)")
     if not path.is_file():
-        raise MeshError(f"{path}: not a regular file")
+        raise MeshInputError(f"{path}: not a regular file")
     suffix = _check_supported(path)
     if path.stat().st_size == 0:
-        raise MeshError(f"{path}: file is empty")
+        raise MeshInputError(f"{path}: file is empty (0 bytes): export the mesh again")
     try:
         loaded = trimesh.load(str(path), file_type=suffix[1:], process=False)
     except Exception as exc:  # trimesh raises many different types for bad files
-        raise MeshError(f"{path}: could not read mesh ({type(exc).__name__}: {exc})") from exc
+        reason = " ".join(f"{type(exc).__name__}: {exc}".split())  # one line
+        raise MeshInputError(
+            f"{path}: could not read mesh ({reason}): the file is corrupt or not a {suffix} file; "
+            "export the mesh again"
+        ) from exc
     parts = _triangle_meshes(loaded)
     if not parts:
-        raise MeshError(f"{path}: file holds no triangle faces (empty, corrupt or a point cloud)")
+        raise MeshInputError(
+            f"{path}: file holds no triangle faces (empty, corrupt or a point cloud): export the "
+            "mesh with its faces"
+        )
     vertices = np.concatenate([np.asarray(p.vertices, dtype=np.float64) for p in parts])
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
     faces = np.concatenate(
         [np.asarray(p.faces, dtype=np.int64) + o for p, o in zip(parts, offsets)]
     )
     if not np.all(np.isfinite(vertices)):
-        raise MeshError(f"{path}: mesh has non-finite vertex coordinates")
+        raise MeshInputError(
+            f"{path}: mesh has non-finite (NaN or inf) vertex coordinates: fix or re-export it"
+        )
+    if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise MeshInputError(
+            f"{path}: faces refer to vertices the file does not have: the file is corrupt; "
+            "export the mesh again"
+        )
     # process=True merges the vertices that texture seams had split.
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
 
@@ -310,22 +340,41 @@ def import_mesh(
         instance_id: id to record; defaults to the file stem.
 
     Raises:
-        FileNotFoundError, ValueError, MeshError: see :func:`load_mesh`; ValueError also for an
-        unknown category or invalid axes; MeshError if the mesh is not watertight and
-        ``repair`` is not ``"hull"``, or if it is degenerate.
+        MeshFileNotFoundError: the file does not exist (a ``FileNotFoundError``).
+        MeshInputError: (a ``MeshError``, so a ``ValueError``) see :func:`load_mesh`; also an
+            unknown category, invalid axes or ``repair`` (checked before the file is read), a
+            mesh that is not watertight while ``repair`` is not ``"hull"``, or a degenerate one.
+            Every message is one line naming the file (and the argument).
     """
-    cat = get_category(category)
-    rotation = axis_rotation(up_axis, front_axis)
     path = Path(path)
+    if not isinstance(category, str):
+        raise MeshInputError(
+            f"{path}: category must be a category name or synset, got {category!r}"
+        )
+    try:
+        cat = get_category(category)
+        rotation = axis_rotation(up_axis, front_axis)
+    except ValueError as exc:
+        raise MeshInputError(f"{path}: {exc}") from None
+    if repair is not True and repair is not False and repair != "hull":
+        raise MeshInputError(f"{path}: repair must be True, False or 'hull', got {repair!r}")
     mesh = load_mesh(path)
-    return _canonical_from_mesh(
-        mesh,
-        cat,
-        name=str(path),
-        instance_id=instance_id if instance_id is not None else path.stem,
-        repair=repair,
-        rotation=rotation,
-    )
+    try:
+        return _canonical_from_mesh(
+            mesh,
+            cat,
+            name=str(path),
+            instance_id=instance_id if instance_id is not None else path.stem,
+            repair=repair,
+            rotation=rotation,
+        )
+    except MeshInputError:
+        raise
+    except MeshError as exc:
+        message = " ".join(str(exc).split())
+        if str(path) not in message:
+            message = f"{path}: {message}"
+        raise MeshInputError(message) from exc
 
 
 def _canonical_from_mesh(

@@ -47,6 +47,7 @@ from scenegrasp.scenes.layout import ObjectPool
 from scenegrasp.scenes.synthesize import SceneConfig, SceneSynthesizer
 from scenegrasp.utils.io import read_json, stable_hash, write_json_atomic, write_resolved_config
 from scenegrasp.utils.jobs import out_dir_lock, thread_limits, utc_now, worker_count
+from scenegrasp.utils.worker_lifetime import with_parent_watch
 
 log = logging.getLogger(__name__)
 
@@ -253,10 +254,11 @@ def _run(tasks: list[SceneTask], workers: int, threads: int | None, start_method
             f"start_method must be one of {mp.get_all_start_methods()}, got {start_method!r}"
         )
     ctx = mp.get_context(start_method)
+    initializer, initargs = with_parent_watch(_init_worker, init_args)  # workers die with us
     with (
         thread_limits(threads),
         ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=init_args
+            max_workers=workers, mp_context=ctx, initializer=initializer, initargs=initargs
         ) as pool,
     ):
         futures = [pool.submit(_run_scene, t) for t in tasks]
@@ -280,7 +282,12 @@ def generate_scenes(cfg: DictConfig) -> Path:
     if not isinstance(container, dict):
         raise ConfigError(f"scenes.config must be a mapping, got {container!r}")
     scene_node = {str(k): v for k, v in container.items()}
-    scene_config = SceneConfig.from_mapping(scene_node)  # config errors now, not in every worker
+    try:  # config errors now, not in every worker
+        scene_config = SceneConfig.from_mapping(scene_node)
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"scenes.config: {' '.join(str(exc).split())}") from exc
     tasks = plan_scenes(cfg.scenes.splits, cfg.scenes.get("object_splits") or {})
     object_set = ObjectSet(objects_root)
     for split in sorted({t.object_split for t in tasks}):

@@ -32,6 +32,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from scenegrasp.config import ConfigError
 from scenegrasp.utils.io import read_json, write_json_atomic, write_resolved_config
+from scenegrasp.utils.safe_config import load_saved_config
 
 log = logging.getLogger(__name__)
 
@@ -46,13 +47,18 @@ _ONE_DEVICE = ("trainer.devices=1", "trainer.num_nodes=1", "trainer.strategy=aut
 def load_run_config(run_dir: Path, overrides: Sequence[str] = ()) -> DictConfig:
     """The saved ``config.yaml`` of a training run with dot-list ``overrides`` merged in.
 
+    The file is read with :func:`~scenegrasp.utils.safe_config.load_saved_config`: resolved,
+    and refused when it names a ``_target_`` or a resolver that is not allowed (a run folder
+    from elsewhere must not run code).
+
     Raises:
-        ConfigError: no ``config.yaml``, a config of another task, or a bad override.
+        ConfigError: no ``config.yaml``, a target or resolver that is not allowed, a config of
+            another task, or a bad override.
     """
     path = run_dir / "config.yaml"
     if not path.is_file():
         raise ConfigError(f"run_dir={run_dir}: no config.yaml (not a training run folder?)")
-    saved = OmegaConf.load(path)
+    saved = load_saved_config(path)
     if not isinstance(saved, DictConfig) or saved.get("task_name") not in _TASKS:
         task = saved.get("task_name") if isinstance(saved, DictConfig) else None
         raise ConfigError(f"{path}: task_name={task!r}, not one of the training tasks {_TASKS}")

@@ -262,11 +262,18 @@ def run_logger_config(run_dir: Path) -> dict[str, dict[str, Any]]:
     A ``save_dir`` inside the run's saved ``paths.output_dir`` is moved into ``run_dir``, so a
     run folder that was copied or moved elsewhere still logs into itself.
 
+    The file is read with :func:`~scenegrasp.utils.safe_config.load_saved_config`: a
+    ``_target_`` or resolver anywhere in it that is not allowed is refused before any logger
+    is built.
+
     Raises:
         ConfigError: ``run_dir`` has no ``config.yaml`` (it is not a folder written by
-            ``scenegrasp train ...``), or that file is not a mapping.
+            ``scenegrasp train ...``), that file is not a mapping, or it names a target or a
+            resolver that is not allowed.
     """
     from omegaconf import OmegaConf
+
+    from scenegrasp.utils.safe_config import load_saved_config
 
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
@@ -274,7 +281,7 @@ def run_logger_config(run_dir: Path) -> dict[str, dict[str, Any]]:
             f"track_run={run_dir}: no {path} (expected a training run folder, as written by "
             "`scenegrasp train ...`)"
         )
-    config = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    config = OmegaConf.to_container(load_saved_config(path), resolve=True)
     if not isinstance(config, dict):
         raise ConfigError(f"{path}: not a mapping")
     old_root = (config.get("paths") or {}).get("output_dir")

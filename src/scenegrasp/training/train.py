@@ -48,11 +48,14 @@ job of a sweep.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
+import signal
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -288,15 +291,37 @@ def check_optimized_metric(summary: RunSummary) -> None:
         )
 
 
+def raise_config_error(keys: str, exc: Exception) -> None:
+    """Raise a constructor's ``ValueError``/``TypeError`` (a config value it refuses, a key it
+    does not take) or Lightning's ``MisconfigurationException`` as a one-line
+    :class:`ConfigError` naming the config; return otherwise."""
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    cause = exc.__cause__
+    if isinstance(cause, ConfigError):
+        raise cause from None
+    if isinstance(cause, ValueError | TypeError | MisconfigurationException):
+        raise ConfigError(f"the {keys} config: {' '.join(str(cause).split())}") from exc
+
+
 def build_shapegrasp(cfg: DictConfig) -> tuple[Any, Any]:
     """The datamodule (``data``) and the :class:`ShapeGraspModule` (``model`` + ``loss``) of
     ``cfg``; the module carries the resolved config (``run_config``) into its checkpoints."""
+    from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
-    datamodule = instantiate(cfg.data)
-    module = instantiate(
-        cfg.model, loss_config=OmegaConf.to_container(cfg.loss, resolve=True), _recursive_=False
-    )
+    try:
+        datamodule = instantiate(cfg.data)
+    except InstantiationException as exc:  # e.g. data.batch_size=0
+        raise_config_error("data", exc)
+        raise
+    try:
+        module = instantiate(
+            cfg.model, loss_config=OmegaConf.to_container(cfg.loss, resolve=True), _recursive_=False
+        )
+    except InstantiationException as exc:
+        raise_config_error("model or loss", exc)
+        raise
     module.run_config = resolved_container(cfg)
     return datamodule, module
 
@@ -312,6 +337,7 @@ def train_shapegrasp(cfg: DictConfig) -> RunSummary:
         of the result is its value).
     """
     import lightning.pytorch as pl
+    from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
     run_dir = Path(str(cfg.paths.output_dir)).resolve()
@@ -334,7 +360,11 @@ def train_shapegrasp(cfg: DictConfig) -> RunSummary:
 
     loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
     callbacks = build_callbacks(cfg.get("callbacks"))
-    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    try:
+        trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    except InstantiationException as exc:  # e.g. trainer.max_epochs=-5
+        raise_config_error("trainer", exc)
+        raise
     exit_code = 1
     try:
         summary = fit_and_test(cfg, trainer, module, datamodule, run_config, run_dir, ckpt_path,
@@ -361,6 +391,35 @@ def train_shapegrasp(cfg: DictConfig) -> RunSummary:
     return summary
 
 
+@contextmanager
+def interrupt_ends_the_run(trainer: Any, checkpoint_dir: Path) -> Iterator[None]:
+    """Ctrl-C inside ``trainer.fit`` / ``trainer.test`` raises ``KeyboardInterrupt`` (exit 130).
+
+    Lightning catches the ``KeyboardInterrupt`` itself: it runs the callbacks' ``on_exception``,
+    finalises the loggers as failed, tears down, sets ``SIGINT`` to be ignored and calls
+    ``sys.exit(1)``; checkpoints already written (``last.ckpt`` of the last validation) are left
+    as they are and nothing new is saved. That ``SystemExit`` (raised while handling the
+    interrupt) becomes a ``KeyboardInterrupt`` again, so that the CLI exits 130 as for Ctrl-C
+    anywhere else; the ``SIGINT`` handler is put back first. Any other ``SystemExit`` passes.
+    """
+    handler = signal.getsignal(signal.SIGINT)
+    try:
+        yield
+    except SystemExit as exc:
+        if not isinstance(exc.__context__, KeyboardInterrupt):
+            raise
+        if handler is not None:
+            with contextlib.suppress(ValueError):  # only the main thread may set handlers
+                signal.signal(signal.SIGINT, handler)
+        last = checkpoint_dir / "last.ckpt"
+        log.warning(
+            "interrupted (Ctrl-C) at global step %d: %s", int(trainer.global_step),
+            f"{last} (the last validation) is kept: run the same command to resume"
+            if last.is_file() else "no checkpoint was written yet",
+        )  # fmt: skip
+        raise KeyboardInterrupt from None
+
+
 def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
                  run_config: Mapping[str, Any], run_dir: Path, ckpt_path: Path | None,
                  test_enabled: bool) -> RunSummary:  # fmt: skip
@@ -376,7 +435,8 @@ def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
     with warnings.catch_warnings():
         if ckpt_path is not None:  # resuming into its own run folder: expected
             warnings.filterwarnings("ignore", message=r"Checkpoint directory .* not empty")
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        with interrupt_ends_the_run(trainer, _checkpoint_dir(cfg, run_dir)):
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
 
     fit_metrics = {k: _json_value(v) for k, v in trainer.callback_metrics.items()}
     fit = _fit_state(trainer, _checkpoint_dir(cfg, run_dir) / "last.ckpt")
@@ -385,7 +445,8 @@ def fit_and_test(cfg: DictConfig, trainer: Any, module: Any, datamodule: Any,
     if test_enabled:
         if not best:
             log.warning("no best checkpoint (checkpointing off?): testing the final weights")
-        results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
+        with interrupt_ends_the_run(trainer, _checkpoint_dir(cfg, run_dir)):
+            results = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
         test = {k: _json_value(v) for k, v in (results[0] if results else {}).items()}
     monitor = getattr(trainer.checkpoint_callback, "monitor", None)
     name = cfg.get("optimized_metric")
@@ -426,9 +487,9 @@ def _fit_state(trainer: Any, last_ckpt: Path) -> dict[str, Any]:
         "best_score": getattr(cb, "best_model_score", None),
     }
     if state["global_step"] == 0 and last_ckpt.is_file():
-        import torch
+        from scenegrasp.utils.checkpoint_io import read_checkpoint
 
-        ckpt = torch.load(last_ckpt, map_location="cpu", weights_only=True, mmap=True)
+        ckpt = read_checkpoint(last_ckpt, what="last checkpoint", mmap=True)
         batches = ckpt.get("loops", {}).get("fit_loop", {}).get("epoch_loop.batch_progress", {})
         state["global_step"] = int(ckpt.get("global_step", 0))
         state["epochs"] = int(ckpt.get("epoch", 0)) + int(bool(batches.get("is_last_batch")))

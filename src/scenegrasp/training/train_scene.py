@@ -25,6 +25,7 @@ its own ``last.ckpt`` ignores it (the checkpoint holds the fine-tuned weights al
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ from scenegrasp.training.train import (
     check_optimized_metric,
     check_resume,
     fit_and_test,
+    raise_config_error,
     resolve_ckpt_path,
 )
 from scenegrasp.utils.io import resolved_container, write_json_atomic, write_resolved_config
@@ -50,7 +52,8 @@ __all__ = ["build_scenegrasp", "train_scenegrasp"]
 
 
 def _check_config(cfg: DictConfig) -> None:
-    """Fail early, with the fix named, on a missing root or mismatched embedding sizes."""
+    """Fail early, with the fix named, on a missing root, mismatched embedding sizes or frames
+    the network cannot take."""
     root = cfg.data.get("root")
     if root is not None and not Path(str(root)).is_dir():
         raise ConfigError(
@@ -64,6 +67,64 @@ def _check_config(cfg: DictConfig) -> None:
             f"scene_net.config.embedding_dim={net_dim} differs from data.target.embedding_dim="
             f"{data_dim} (the stage-1 embedding size): set both to the same value"
         )
+    if root is not None:
+        _check_frame_sizes(cfg, Path(str(root)))
+
+
+def _frame_size(split_dir: Path) -> tuple[int, int, Path] | None:
+    """``(width, height, color image)`` of the first frame found in a split folder (only its
+    header is read), or ``None`` (no frame: the datamodule names that)."""
+    from PIL import Image
+
+    color = next(iter(split_dir.glob("*/*_color.png")), None)
+    if color is None:
+        return None
+    try:
+        with Image.open(color) as image:
+            width, height = image.size
+    except OSError:
+        return None
+    return int(width), int(height), color
+
+
+def _check_frame_sizes(cfg: DictConfig, root: Path) -> None:
+    """Each split's frames (its first one) fit the network and the targets: W and H multiples
+    of the trunk's output stride (32) and of ``data.target.stride``, checked before anything is
+    built (the network's own check would only fire in the first training step)."""
+    from scenegrasp.data.scene_targets import SceneTargetConfig
+    from scenegrasp.models.scene_net.network import SIZE_DIVISOR
+
+    target = cfg.data.get("target") or {}
+    stride = target.get("stride", SceneTargetConfig.stride)
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        return  # SceneTargetConfig names a bad stride
+    multiple = math.lcm(SIZE_DIVISOR, stride)
+    roles = ["train", "val"] + (["test"] if cfg.get("test", True) else [])
+    for role in roles:
+        split = cfg.data.get(f"{role}_split")
+        if not split:
+            continue
+        split_dir = root / str(split)
+        if not split_dir.is_dir():
+            present = sorted(p.name for p in root.iterdir() if p.is_dir())
+            raise ConfigError(
+                f"data.{role}_split={split}: no folder {split_dir} in data.root={root} (its "
+                f"folders: {', '.join(present) or 'none'}); give one of them"
+                + ("" if role == "train" else f", or data.{role}_split=null to skip it")
+            )
+        found = _frame_size(split_dir)
+        if found is None:
+            continue
+        width, height, color = found
+        if width % multiple or height % multiple:
+            raise ConfigError(
+                f"data.root={root}: the {split} frames are {width} x {height} (W x H, e.g. "
+                f"{color.relative_to(root)}), but SceneGrasp-Net needs W and H "
+                f"multiples of {multiple} (its output stride {SIZE_DIVISOR}, data.target.stride "
+                f"{stride}): generate the scenes at such a size (e.g. scenes=tiny "
+                "scenes.config.intrinsics.height=128 scenes.config.intrinsics.cy=63.5) or crop "
+                "or pad the frames"
+            )
 
 
 def _init_weights(module: Any, path: Any) -> None:
@@ -79,17 +140,39 @@ def _init_weights(module: Any, path: Any) -> None:
 def build_scenegrasp(cfg: DictConfig) -> tuple[Any, Any]:
     """The :class:`SceneDataModule` (``data``) and the :class:`SceneGraspModule` (``model``, the
     network of ``scene_net.config``, the ``loss``) of ``cfg``, carrying the resolved config."""
+    from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
-    datamodule = instantiate(cfg.data)
-    module = instantiate(
-        cfg.model,
-        net_config=OmegaConf.to_container(cfg.scene_net.config, resolve=True),
-        loss_config=OmegaConf.to_container(cfg.loss, resolve=True),
-        _recursive_=False,
-    )
+    try:
+        datamodule = instantiate(cfg.data)
+    except InstantiationException as exc:
+        raise_config_error("data", exc)
+        raise
+    try:
+        module = instantiate(
+            cfg.model,
+            net_config=OmegaConf.to_container(cfg.scene_net.config, resolve=True),
+            loss_config=OmegaConf.to_container(cfg.loss, resolve=True),
+            _recursive_=False,
+        )
+    except InstantiationException as exc:
+        raise_config_error("model, scene_net.config or loss", exc)
+        raise
     module.run_config = resolved_container(cfg)
     return datamodule, module
+
+
+def _check_embeddings(datamodule: Any) -> None:
+    """Read ``data.embeddings_path`` now (it is read once, and would be at setup anyway): a
+    missing or malformed file is a one-line error before the Trainer starts."""
+    if getattr(datamodule, "embeddings_path", None) is None:
+        return
+    try:
+        datamodule.embeddings  # noqa: B018 (the property reads and keeps the file)
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"data.embeddings_path: {' '.join(str(exc).split())}") from exc
 
 
 def train_scenegrasp(cfg: DictConfig) -> RunSummary:
@@ -101,6 +184,7 @@ def train_scenegrasp(cfg: DictConfig) -> RunSummary:
         ``global_step``, ``epochs``, ``resumed_from``, ``init_from``, ``run_dir``.
     """
     import lightning.pytorch as pl
+    from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
     from scenegrasp.models.scene_module import check_scene_checkpoint_config
@@ -113,6 +197,7 @@ def train_scenegrasp(cfg: DictConfig) -> RunSummary:
     pl.seed_everything(int(cfg.seed), workers=True)
 
     datamodule, module = build_scenegrasp(cfg)
+    _check_embeddings(datamodule)
 
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), _checkpoint_dir(cfg, run_dir))
     resume_step = None
@@ -124,7 +209,11 @@ def train_scenegrasp(cfg: DictConfig) -> RunSummary:
 
     loggers = build_loggers(cfg.get("logger"), run_dir, resume_step)
     callbacks = build_callbacks(cfg.get("callbacks"))
-    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    try:
+        trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    except InstantiationException as exc:  # e.g. trainer.max_epochs=-5
+        raise_config_error("trainer", exc)
+        raise
     exit_code = 1
     try:
         test_enabled = bool(cfg.get("test", True) and cfg.data.get("test_split"))

@@ -1,10 +1,13 @@
-"""Plumbing shared by the batch jobs (object sets, scenes): out-dir locks, worker counts, threads."""
+"""Plumbing shared by the batch jobs (object sets, scenes): output-folder checks, out-dir locks,
+worker counts, threads."""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import socket
+import tempfile
 from collections.abc import Iterator
 from datetime import datetime, timezone
 from pathlib import Path
@@ -30,9 +33,79 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its closest ancestor that exists (``lstat`` does, dangling links included)."""
+    for candidate in (path, *path.parents):
+        try:
+            candidate.lstat()
+        except FileNotFoundError:
+            continue
+        except NotADirectoryError:  # an ancestor is a file: keep climbing to find it
+            continue
+        return candidate
+    return Path(path.anchor or "/")
+
+
+def check_out_dir(
+    path: str | os.PathLike[str], key: str = "out_dir", *, what: str | None = None
+) -> Path:
+    """Refuse an output folder that cannot be used, before any work: a :class:`ConfigError`
+    naming ``key``, the path and why when ``path`` is a file, sits under a file, or cannot be
+    created or written (tried: the missing folders are made, a probe file is written and
+    removed, and the folders made here are removed again). Returns the absolute path.
+    ``what`` replaces ``key=path`` at the start of the message.
+
+    Trying is the only sure test: as root ``os.access`` says yes to a read-only folder, and
+    ``/proc`` refuses new entries whatever the mode bits say.
+    """
+    given = str(path)
+    target = Path(os.path.abspath(Path(given).expanduser()))
+    where = what or f"{key}={given}"
+    existing = _nearest_existing(target)
+    if existing == target and not target.is_dir():
+        if target.is_symlink() and not target.exists():
+            found = "a link to nothing"
+        else:
+            found = "a file" if target.is_file() else "not a folder"
+        raise ConfigError(f"{where} is {found}: give a folder path (a new or an existing folder)")
+    if existing != target and not existing.is_dir():
+        raise ConfigError(
+            f"{where} sits under {existing}, which is a file, not a folder: give a folder path "
+            "that is not inside a file"
+        )
+    made: list[Path] = []
+    step = f"creating it in {existing}"
+    try:
+        missing = [p for p in (target, *target.parents) if existing in p.parents]
+        for folder in reversed(missing):  # outermost first
+            folder.mkdir()
+            made.append(folder)
+        step = "writing a file in it"
+        fd, probe = tempfile.mkstemp(dir=target, prefix=".scenegrasp-write-check.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+            reason = f"{reason}: no write permission"
+        raise ConfigError(
+            f"{where} cannot be written ({step} failed: {reason}): give a folder you can write to"
+        ) from None
+    finally:
+        for folder in reversed(made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+    return target
+
+
 @contextlib.contextmanager
 def out_dir_lock(out_dir: Path) -> Iterator[None]:
-    """Refuse to run two jobs on one out_dir at once (a stale lock of a dead process is taken)."""
+    """Refuse to run two jobs on one out_dir at once (a stale lock of a dead process is taken).
+
+    An out_dir that is a file, sits under one or cannot be written is a :class:`ConfigError`
+    (:func:`check_out_dir`).
+    """
+    check_out_dir(out_dir)
     lock = out_dir / LOCK_NAME
     host = socket.gethostname()
     for _ in range(2):

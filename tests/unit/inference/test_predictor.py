@@ -29,22 +29,20 @@ from scenegrasp.inference.predictor import (
     training_camera_from_checkpoint,
 )
 from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
-from scenegrasp.nocs.io import read_frame
 
 LOW = {"heatmap_threshold": 0.0, "min_distance": 4, "max_peaks": 6, "gs_threshold": 0.0}
-
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")
 
 
-@pytest.fixture(scope="module")
-def predictor(checkpoints) -> Predictor:
-    return Predictor.from_checkpoint(checkpoints["scene"], **LOW)
+@pytest.fixture
+def predictor(tiny_predictor) -> Predictor:
+    return tiny_predictor
 
 
-@pytest.fixture(scope="module")
-def frame(checkpoints):
-    return read_frame(checkpoints["frame"], allow_empty=True)
+@pytest.fixture
+def frame(tiny_frame):
+    return tiny_frame
 
 
 def _check_objects(objects, shape) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -208,13 +209,16 @@ def test_grasp_torch_matches_numpy_gripper():
 def test_config_defaults_and_validation():
     cfg = ShapeGraspLossConfig()
     assert (cfg.lambda_shape, cfg.lambda_grasp, cfg.lambda_6dof) == (0.8, 0.002, 10.0)
-    assert (cfg.theta_chamfer, cfg.nn_radius, cfg.top_k, cfg.d0) == (0.0028, 0.1, 512, G.d0)
+    assert (cfg.theta_chamfer, cfg.nn_radius, cfg.top_k, cfg.d0) == (0.0028, 0.1, None, G.d0)
+    assert cfg.pos_weight is None
     assert ShapeGraspLossConfig(width_bin_weights=[1] * 10).width_bin_weights == (1.0,) * 10
     for bad, match in [
         (dict(lambda_gs=-1.0), "lambda_gs"),
         (dict(theta_chamfer=0.0), "theta_chamfer"),
         (dict(nn_radius=float("nan")), "nn_radius"),
         (dict(top_k=0), "top_k"),
+        (dict(pos_weight=0.0), "pos_weight"),
+        (dict(pos_weight=float("inf")), "pos_weight"),
         (dict(gate="yes"), "gate"),
         (dict(pairing="nearest"), "pairing"),
         (dict(gt_contact="both"), "gt_contact"),
@@ -341,6 +345,44 @@ def test_grasp_success_loss_is_the_top_k_bce_of_both_directions():
     assert res.loss_gs.item() == pytest.approx((bces[0] + bces[1]) / 2)
     res = shape_grasp_loss(out, batch, ShapeGraspLossConfig(top_k=100))  # k capped at 5
     assert res.loss_gs.item() == pytest.approx(sum(bces) / 5)
+
+
+def test_default_grasp_success_loss_is_the_bce_over_all_pairs_with_an_optional_pos_weight():
+    logits = [2.0, -1.0, 0.5, -3.0, 1.5]
+    success = [1, 1, 0, 0, 1]
+    out, batch = _single_sample(5, success, [0, 0, -1, -1, 0], logits=logits)
+    res = shape_grasp_loss(out, batch, ShapeGraspLossConfig())
+    assert res.loss_gs.item() == pytest.approx(sum(_bce(z, t) for z, t in zip(logits, success)) / 5)
+    res = shape_grasp_loss(out, batch, ShapeGraspLossConfig(pos_weight=3.0))
+    weighted = [(3.0 if t else 1.0) * _bce(z, t) for z, t in zip(logits, success)]
+    assert res.loss_gs.item() == pytest.approx(sum(weighted) / 5)
+
+
+@pytest.mark.parametrize("rate", [0.125, 0.4, 0.7])
+def test_all_pair_bce_calibrates_a_constant_score_and_top_k_does_not(rate):
+    """A score constant within an object, fitted by each loss: the mean BCE puts it at the
+    object's positive rate r, the top-k (k = N/4) BCE at min(4r, 0.5) (issue 14)."""
+    n = 64
+    success = [1 if i < round(rate * n) else 0 for i in range(n)]
+    r = sum(success) / n
+
+    def fitted(cfg: ShapeGraspLossConfig) -> float:
+        z = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+        opt = torch.optim.LBFGS([z], lr=0.5, max_iter=200, line_search_fn="strong_wolfe")
+
+        def closure():
+            opt.zero_grad()
+            out, batch = _single_sample(n, success, [0] * n)
+            out = dataclasses.replace(out, grasp_logit=z.expand(1, n))
+            loss = shape_grasp_loss(out, batch, cfg).loss_gs
+            loss.backward()
+            return loss
+
+        opt.step(closure)
+        return torch.sigmoid(z).item()
+
+    assert fitted(ShapeGraspLossConfig()) == pytest.approx(r, abs=1e-3)
+    assert fitted(ShapeGraspLossConfig(top_k=n // 4)) == pytest.approx(min(4 * r, 0.5), abs=2e-2)
 
 
 def test_points_beyond_the_radius_get_no_label():

@@ -17,6 +17,7 @@ from scenegrasp.metrics.shape_grasp import (
     average_precision,
     chamfer_metrics,
     dense_grasp_stats,
+    expected_calibration_error,
     summarize_dense_grasps,
 )
 from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
@@ -151,10 +152,49 @@ def test_grasp_metrics_hand_values_and_categories():
     assert res["width_acc"].item() == pytest.approx(3 / 5)
     assert res["approach_err_deg"].item() == pytest.approx((120 + 60) / 5, abs=1e-4)
     assert res["chamfer"].item() == 0.0 and res["chamfer_cm/mug"].item() == 0.0
+    # per-object AP: each object's own ranking, then the mean over objects
+    assert res["gs_ap_object"].item() == pytest.approx((ap_a + ap_b) / 2)
+    assert res["gs_ap_object/mug"].item() == pytest.approx(ap_b)
+    # all-negative accuracy: 5 of the 10 pooled points are negatives
+    assert res["gs_acc_all_negative"].item() == pytest.approx(5 / 10)
+    assert res["gs_acc_all_negative/bottle"].item() == pytest.approx(2 / 5)
+    probs = [0.9, 0.8, 0.7, 0.6, 0.2, 0.3, 0.4, 0.55, 0.1, 0.1]
+    labels = [1, 0, 1, 1, 0, 1, 0, 1, 0, 0]
+    brier = sum((p - t) ** 2 for p, t in zip(probs, labels)) / 10
+    assert res["gs_brier"].item() == pytest.approx(brier, rel=1e-5)
+    assert res["gs_ece"].item() == pytest.approx(_slow_ece(probs, labels), rel=1e-5)
     expected_keys = {
         f"{k}{s}" for k in (*CHAMFER_KEYS, *GRASP_KEYS) for s in ("", "/bottle", "/mug")
     }
     assert set(res) == expected_keys
+
+
+def _slow_ece(probs, labels, n_bins=15):
+    """The ECE by its definition, one bin at a time: the reference for the vectorised one."""
+    total = 0.0
+    for k in range(n_bins):
+        lo, hi = k / n_bins, (k + 1) / n_bins
+        members = [(p, t) for p, t in zip(probs, labels)
+                   if lo <= p < hi or (k == n_bins - 1 and p == 1.0)]  # fmt: skip
+        if members:
+            rate = sum(t for _, t in members) / len(members)
+            conf = sum(p for p, _ in members) / len(members)
+            total += len(members) / len(probs) * abs(rate - conf)
+    return total
+
+
+def test_ece_is_zero_when_calibrated_and_large_when_not():
+    gen = torch.Generator().manual_seed(0)
+    p = torch.rand(20000, generator=gen)
+    t = (torch.rand(20000, generator=gen) < p).float()  # outcomes drawn at the stated odds
+    assert expected_calibration_error(p, t).item() < 0.02
+    # the top-k symptom: every score 0.5 on an object with 12.5 % positives
+    flat = torch.full((800,), 0.5)
+    target = (torch.arange(800) < 100).float()
+    assert expected_calibration_error(flat, target).item() == pytest.approx(0.375)
+    ref = _slow_ece(p[:500].tolist(), t[:500].tolist())
+    assert expected_calibration_error(p[:500], t[:500]).item() == pytest.approx(ref, rel=1e-5)
+    assert math.isnan(expected_calibration_error(torch.zeros(0), torch.zeros(0)).item())
 
 
 def test_points_without_a_gt_neighbour_are_left_out():

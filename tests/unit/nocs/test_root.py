@@ -184,13 +184,22 @@ def test_missing_frame_file(camera_root: Path, tmp_path: Path, kind: str) -> Non
     assert len(NocsRoot(root, "CAMERA/train", max_frames=1)) == 1  # only kept frames checked
 
 
-def test_missing_coord_leaves_instances_unposed(camera_root: Path, tmp_path: Path) -> None:
+def test_missing_coord_is_named_unless_poses_are_not_recovered(
+    camera_root: Path, tmp_path: Path
+) -> None:
     root = _copy(camera_root, tmp_path)
-    frame_files(root / "CAMERA" / "train" / "00000" / "0000")["coord"].unlink()
-    frame = NocsRoot(root, "CAMERA/train")[0]
+    coord = frame_files(root / "CAMERA" / "train" / "00000" / "0000")["coord"]
+    coord.unlink()
+    with pytest.raises(NocsFormatError, match=rf"{coord.name}: missing \(coord file.*recovers"):
+        NocsRoot(root, "CAMERA/train")
+    # Without pose recovery the NOCS map is optional: in every frame or in none.
+    with pytest.raises(NocsFormatError, match=rf"{coord.name}: missing.*2 of the 3 frames"):
+        NocsRoot(root, "CAMERA/train", recover_poses=False)
+    for path in root.glob("CAMERA/train/*/*_coord.png"):
+        path.unlink()
+    frame = NocsRoot(root, "CAMERA/train", recover_poses=False)[0]
     assert frame.coord is None
     assert not frame.instances[0].has_pose
-    assert "no NOCS map" in frame.instances[0].extra["pose_error"]
 
 
 def test_occluded_instance_stays_unposed(camera_root: Path, tmp_path: Path) -> None:

@@ -35,10 +35,18 @@ from scenegrasp.training.train import train_shapegrasp
 
 TOL_REL = 1e-5
 TOL_WEIGHTS = 1e-5
+# Average precision is a step function of the ranking: two probabilities 1e-7 apart (batch 8
+# vs 4 per process) that swap order move it by ~1e-5 (torchmetrics 1.9: 2.4e-5 relative on
+# this set). A missing sync or a lost half of the points moves it by 1e-2 and more.
+TOL_RANK = 1e-4
 TOL_GATED = 2e-3
 EPOCHS = 3
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")
+
+
+def _tolerance(key: str) -> float:
+    return TOL_RANK if "gs_ap" in key else TOL_REL
 
 
 def _train(root: Path, run_dir: Path, *overrides: str) -> dict:
@@ -112,12 +120,12 @@ def test_two_processes_match_one_with_the_same_effective_batch(
     for a, b in zip(one["val"], two["val"]):
         assert a.keys() == b.keys() and "val/chamfer/mug" in a
         for key in a:
-            assert _rel(a[key], b[key]) < TOL_REL, (key, a[key], b[key])
+            assert _rel(a[key], b[key]) < _tolerance(key), (key, a[key], b[key])
     # the test of the best checkpoint
     t1, t2 = one["summary"]["test"], two["summary"]["test"]
     assert t1.keys() == t2.keys()
     for key, value in t1.items():
-        assert value is None or _rel(value, t2[key]) < TOL_REL, (key, value, t2[key])
+        assert value is None or _rel(value, t2[key]) < _tolerance(key), (key, value, t2[key])
 
 
 @pytest.mark.slow  # two spawned processes: ~30 s

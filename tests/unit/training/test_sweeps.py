@@ -228,7 +228,9 @@ def test_optuna_presets_search_keys_that_exist(tmp_path, primary, preset, metric
     assert cfg.hydra.sweeper._target_.endswith("OptunaSweeper")
     assert cfg.hydra.sweeper.direction == "minimize"
     for key in cfg.hydra.sweeper.params:
-        assert OmegaConf.select(cfg, key) is not None, f"{preset} searches {key}: no such key"
+        absent = object()  # a key may exist with a null default (loss.top_k)
+        found = OmegaConf.select(cfg, key, default=absent)
+        assert found is not absent, f"{preset} searches {key}: no such key"
 
 
 def test_optimized_metric_comes_from_the_best_score_the_test_or_the_last_value():

@@ -110,6 +110,29 @@ def test_resume_refuses_another_network(trained, scene_root, tmp_path):
         train_scenegrasp(cfg)
 
 
+def test_ctrl_c_mid_training_exits_130_keeping_the_last_checkpoint(scene_root, tmp_path):
+    """SIGINT (Ctrl-C) at the start of step 3 of a real ``scenegrasp train scenegrasp``
+    process: exit 130, one ``interrupted`` line, no traceback, last.ckpt (step 2) kept."""
+    import subprocess
+    import sys
+
+    from sigint_callback import env_with_this_folder, sigint_overrides
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "scenegrasp.cli", "train", "scenegrasp", "experiment=stage2_tiny",
+         "trainer=cpu", f"data.root={scene_root}", f"hydra.run.dir={run_dir}",
+         *sigint_overrides(STEPS_PER_EPOCH + 1)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env_with_this_folder(),
+    )  # fmt: skip
+    assert proc.returncode == 130, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr[-3000:]
+    assert "scenegrasp: interrupted" in proc.stderr.splitlines()
+    assert not (run_dir / "metrics.json").exists()
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == STEPS_PER_EPOCH
+
+
 def _net_config(trained) -> SceneGraspNetConfig:
     ckpt = torch.load(trained["run_dir"] / "checkpoints" / "last.ckpt", weights_only=True)
     return SceneGraspNetConfig(**ckpt["hyper_parameters"]["net_config"])

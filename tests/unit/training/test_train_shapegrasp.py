@@ -93,8 +93,12 @@ def test_run_writes_checkpoints_metrics_logs_and_config(trained):
     on_disk = json.loads((run_dir / "metrics.json").read_text())
     assert on_disk == json.loads(json.dumps(summary))
     for key in ("test/loss", "test/chamfer", "test/chamfer_cm", "test/gs_ap", "test/gs_acc",
-                "test/width_acc", "test/width_acc_1bin", "test/approach_err_deg"):  # fmt: skip
+                "test/width_acc", "test/width_acc_1bin", "test/approach_err_deg",
+                "test/gs_ap_object", "test/gs_ece", "test/gs_brier", "test/gs_acc_all_negative",
+                "test/prior_gs_ap", "test/prior_gs_ap_object", "test/prior_gs_ece"):  # fmt: skip
         assert key in summary["test"], key
+    assert 0 < summary["test"]["test/prior_gs_ap"] <= 1  # the baseline row, on the same items
+    assert "val/prior_gs_ap" in _csv_rows(run_dir)[0]
     assert summary["test"]["test/chamfer"] > 0
     assert summary["monitor"] == "val/chamfer" and summary["best_score"] > 0
     rows = _csv_rows(run_dir)
@@ -281,6 +285,31 @@ def test_checkpoint_on_signal_hands_the_signal_to_the_previous_handler(object_ro
         assert signal.getsignal(signal.SIGUSR2) is submitit_like  # restored
     finally:
         signal.signal(signal.SIGUSR2, before)
+
+
+def test_ctrl_c_mid_training_exits_130_keeping_the_last_checkpoint(object_root, tmp_path):
+    """SIGINT (Ctrl-C) at the start of step 3, in a real ``scenegrasp train shapegrasp``
+    process: Lightning's own shutdown runs (it would exit 1), the command exits 130 with one
+    ``interrupted`` line and no traceback, and last.ckpt (step 2) is left as it was."""
+    import subprocess
+    import sys
+
+    from sigint_callback import env_with_this_folder, sigint_overrides
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "scenegrasp.cli", "train", "shapegrasp", "experiment=stage1_tiny",
+         "trainer=cpu", f"data.root={object_root}", "scale_figure.enabled=false",
+         f"hydra.run.dir={run_dir}", *sigint_overrides(TINY_STEPS_PER_EPOCH + 1)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env_with_this_folder(),
+    )  # fmt: skip
+    assert proc.returncode == 130, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr[-3000:]
+    assert "scenegrasp: interrupted" in proc.stderr.splitlines()
+    assert any("interrupted (Ctrl-C) at global step 3" in line for line in proc.stderr.splitlines())
+    assert not (run_dir / "metrics.json").exists()
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == TINY_STEPS_PER_EPOCH
 
 
 def test_ckpt_path_resolution(tmp_path):

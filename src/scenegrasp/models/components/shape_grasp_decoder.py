@@ -182,7 +182,60 @@ def check_embedding_and_scale(
             raise ValueError(f"scale must be positive finite metres, got {bad}")
 
 
-class ShapeGraspDecoder(nn.Module):
+class GraspDecoderBase(nn.Module):
+    """What every decoder family shares: checked sizes, the scale input and the split of the
+    raw (B, N, channels) output (layout in the module docstring) into a
+    :class:`ShapeGraspOutput`. Subclasses define ``raw``."""
+
+    def __init__(
+        self,
+        embedding_dim: int,
+        n_points: int,
+        n_width_bins: int,
+        max_width: float,
+        use_scale: bool,
+        scale_input: str,
+        scale_reference: float,
+        check_values: bool,
+        hidden: Sequence[int],
+    ) -> None:
+        super().__init__()
+        if min(embedding_dim, n_points, n_width_bins, *hidden) < 1:
+            raise ValueError("embedding_dim, n_points, n_width_bins and widths must be positive")
+        if scale_input not in SCALE_INPUTS:
+            raise ValueError(f"scale_input must be one of {SCALE_INPUTS}, got {scale_input!r}")
+        if not max_width > 0 or not scale_reference > 0:
+            raise ValueError("max_width and scale_reference must be positive")
+        self.embedding_dim = embedding_dim
+        self.n_points = n_points
+        self.n_width_bins = n_width_bins
+        self.max_width = float(max_width)
+        self.use_scale = use_scale
+        self.scale_input = scale_input
+        self.scale_reference = float(scale_reference)
+        self.check_values = check_values
+        self.channels = N_GEOMETRY_CHANNELS + n_width_bins
+
+    def scale_feature(self, scale: Tensor) -> Tensor:
+        """(B,) metres -> (B, 1) the decoder's scale input (see ``scale_input``)."""
+        if self.scale_input == "normalised":
+            scale = scale / self.scale_reference
+        return scale.unsqueeze(-1)
+
+    def split_raw(self, raw: Tensor) -> ShapeGraspOutput:
+        """(B, N, channels) raw outputs -> :class:`ShapeGraspOutput` (Gram-Schmidt applied)."""
+        baseline, approach = gram_schmidt(raw[..., 4:7], raw[..., 7:10])
+        return ShapeGraspOutput(
+            points=raw[..., 0:3],
+            grasp_logit=raw[..., 3],
+            width_logits=raw[..., N_GEOMETRY_CHANNELS:],
+            baseline=baseline,
+            approach=approach,
+            max_width=self.max_width,
+        )
+
+
+class ShapeGraspDecoder(GraspDecoderBase):
     """(embedding (B, E), scale (B,) metres) -> :class:`ShapeGraspOutput` of N points each.
 
     Args:
@@ -213,44 +266,15 @@ class ShapeGraspDecoder(nn.Module):
         scale_reference: float = 0.3,
         check_values: bool = True,
     ) -> None:
-        super().__init__()
         widths = tuple(widths)
-        if min(embedding_dim, n_points, n_width_bins, *widths) < 1:
-            raise ValueError("embedding_dim, n_points, n_width_bins and widths must be positive")
-        if scale_input not in SCALE_INPUTS:
-            raise ValueError(f"scale_input must be one of {SCALE_INPUTS}, got {scale_input!r}")
-        if not max_width > 0 or not scale_reference > 0:
-            raise ValueError("max_width and scale_reference must be positive")
-        self.embedding_dim = embedding_dim
-        self.n_points = n_points
-        self.n_width_bins = n_width_bins
-        self.max_width = float(max_width)
-        self.use_scale = use_scale
-        self.scale_input = scale_input
-        self.scale_reference = float(scale_reference)
-        self.check_values = check_values
-        self.channels = N_GEOMETRY_CHANNELS + n_width_bins
+        super().__init__(embedding_dim, n_points, n_width_bins, max_width, use_scale,
+                         scale_input, scale_reference, check_values, hidden=widths)  # fmt: skip
         dims = (embedding_dim + int(use_scale), *widths)
         self.hidden = nn.ModuleList(nn.Linear(i, o) for i, o in itertools.pairwise(dims))
         self.out = nn.Linear(dims[-1], n_points * self.channels)
 
-    def scale_feature(self, scale: Tensor) -> Tensor:
-        """(B,) metres -> (B, 1) the decoder's scale input (see ``scale_input``)."""
-        if self.scale_input == "normalised":
-            scale = scale / self.scale_reference
-        return scale.unsqueeze(-1)
-
     def forward(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
-        raw = self.raw(embedding, scale)
-        baseline, approach = gram_schmidt(raw[..., 4:7], raw[..., 7:10])
-        return ShapeGraspOutput(
-            points=raw[..., 0:3],
-            grasp_logit=raw[..., 3],
-            width_logits=raw[..., N_GEOMETRY_CHANNELS:],
-            baseline=baseline,
-            approach=approach,
-            max_width=self.max_width,
-        )
+        return self.split_raw(self.raw(embedding, scale))
 
     def raw(self, embedding: Tensor, scale: Tensor) -> Tensor:
         """(B, E) embeddings and (B,) scales (m) -> (B, N, channels) raw outputs, before the
