@@ -356,12 +356,17 @@ def _job(cmd: Command, task: Callable[[DictConfig], Any], cfg: DictConfig, state
 
 
 def _split_cli_flags(cmd: Command, args: list[str]) -> tuple[Path | None, list[str]] | str:
-    """Take our own flags (``--json PATH``) out of ``args``; an error message on misuse."""
+    """Take our own flags (``--json PATH``) out of ``args``; an error message on misuse, and for
+    Hydra's ``--experimental-rerun`` (it unpickles a file)."""
     json_path: Path | None = None
     rest: list[str] = []
     i = 0
     while i < len(args):
         arg = args[i]
+        if arg.split("=", 1)[0] == "--experimental-rerun":
+            return ("--experimental-rerun is refused: it unpickles the run's config.pickle, "
+                    "which can run any code; rerun with the run's overrides "
+                    "(.hydra/overrides.yaml), or `scenegrasp retest run_dir=<run>`")  # fmt: skip
         if arg == "--json" or arg.startswith("--json="):
             if not cmd.bench:
                 return f"--json is only for bench commands, not '{cmd.words}'"
@@ -384,7 +389,7 @@ def _split_cli_flags(cmd: Command, args: list[str]) -> tuple[Path | None, list[s
 # Hydra's flags that take a value (the next word), and --info's optional one.
 _HYDRA_VALUE_FLAGS = frozenset(
     {"--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn",
-     "--config-dir", "-cd", "--experimental-rerun"}
+     "--config-dir", "-cd"}
 )  # fmt: skip
 _HYDRA_INFO_FLAGS = frozenset({"--info", "-i"})
 _HYDRA_INFO_CHOICES = frozenset(
@@ -657,11 +662,6 @@ def _main(argv: Sequence[str] | None) -> int:
             return _unknown(rest[0], names, f"'{group}' command", group_usage(group))
         cmd = next(c for c in cmds if c.name == rest[0])
         rest = rest[1:]
-    if any(a == "--experimental-rerun" or a.startswith("--experimental-rerun=") for a in rest):
-        print(f"{PROG} {cmd.words}: --experimental-rerun is refused: it unpickles the run's "
-              "config.pickle, which can run any code; rerun with the run's overrides "
-              "(.hydra/overrides.yaml), or `scenegrasp retest run_dir=<run>`", file=sys.stderr)  # fmt: skip
-        return 2
     split = _split_cli_flags(cmd, rest)
     if isinstance(split, str):
         print(f"{PROG} {cmd.words}: {split}", file=sys.stderr)

@@ -171,29 +171,27 @@ def _item_kind(items: Sequence[Any]) -> Kind:
     return ANY
 
 
+#: how a message names each kind: (singular, plural)
+_KIND_NAMES = {
+    "bool": ("true or false", "booleans"),
+    "int": ("an integer", "integers"),
+    "number": ("a number", "numbers"),
+    "numarray": ("a list of numbers", "lists of numbers"),
+    "map": ("a mapping", "mappings"),
+}
+
+
 def _plural(kind: Kind) -> str:
     if kind[0] == "list":
         return "lists" if kind[1] == ANY else f"lists of {_plural(kind[1])}"
-    return {
-        "bool": "booleans",
-        "int": "integers",
-        "number": "numbers",
-        "numarray": "lists of numbers",
-        "map": "mappings",
-    }.get(kind[0], "values")
+    return _KIND_NAMES.get(kind[0], ("", "values"))[1]
 
 
 def type_name(kind: Kind) -> str:
     """How a message names ``kind``: ``an integer``, ``a list of numbers``, ..."""
     if kind[0] == "list":
         return "a list" if kind[1] == ANY else f"a list of {_plural(kind[1])}"
-    return {
-        "bool": "true or false",
-        "int": "an integer",
-        "number": "a number",
-        "numarray": "a list of numbers",
-        "map": "a mapping",
-    }.get(kind[0], "any value")
+    return _KIND_NAMES.get(kind[0], ("any value", ""))[0]
 
 
 def mismatch(kind: Kind, value: Any) -> str | None:

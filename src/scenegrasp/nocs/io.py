@@ -393,10 +393,11 @@ def _read_color(path: Path) -> np.ndarray:
 
 
 def _metres_hint(mm: np.ndarray) -> str:
+    """Why ``mm`` looks like metres written as millimetres, or ``""``."""
     readings = mm[mm > 0]
     if readings.size and readings.max() < METRES_SUSPECT_MM:
         return (
-            f"; all non-zero readings are < {METRES_SUSPECT_MM} (max {readings.max()}): "
+            f"all non-zero readings are < {METRES_SUSPECT_MM} (max {readings.max()}): "
             "it looks like metres, expected millimetres"
         )
     return ""
@@ -435,7 +436,8 @@ def read_depth(path: str | os.PathLike[str], encoding: str = "auto") -> np.ndarr
         hint = _metres_hint(img) if img.ndim == 2 else ""
         raise NocsFormatError(
             f"{path}: depth image has an unsupported format ({img.dtype}, shape {img.shape}); "
-            f"expected one uint16 channel or three 8-bit channels (millimetres){hint}"
+            f"expected one uint16 channel or three 8-bit channels (millimetres)"
+            + (f"; {hint}" if hint else "")
         )
     if encoding != "auto" and found != encoding:
         raise NocsFormatError(f"{path}: depth is {found}-encoded, expected {encoding}")
@@ -446,7 +448,7 @@ def read_depth(path: str | os.PathLike[str], encoding: str = "auto") -> np.ndarr
         )
     hint = _metres_hint(mm)
     if hint:
-        raise NocsFormatError(f"{path}: depth{hint.replace('; ', ': ', 1)} (write metres x 1000)")
+        raise NocsFormatError(f"{path}: depth: {hint} (write metres x 1000)")
     return (mm.astype(np.float32) / np.float32(1000.0)).astype(np.float32)
 
 

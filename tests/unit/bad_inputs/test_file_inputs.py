@@ -426,22 +426,25 @@ def _size_lies(tmp: Path, good: Path) -> Path:
             zf.writestr(name, data)
         zf.writestr("grasp_scores.npy", real + bytes(1 << 20))
     data = bytearray(buf.getvalue())
-    name = b"grasp_scores.npy"
-    local = data.find(b"PK\x03\x04")  # the local headers: find ours by name
-    while local >= 0:
-        n = int.from_bytes(data[local + 26 : local + 28], "little")
-        if data[local + 30 : local + 30 + n] == name:
-            data[local + 22 : local + 26] = len(real).to_bytes(4, "little")
-            break
-        local = data.find(b"PK\x03\x04", local + 4)
-    central = data.find(b"PK\x01\x02")
-    while central >= 0:
-        n = int.from_bytes(data[central + 28 : central + 30], "little")
-        if data[central + 46 : central + 46 + n] == name:
-            data[central + 24 : central + 28] = len(real).to_bytes(4, "little")
-            break
-        central = data.find(b"PK\x01\x02", central + 4)
+    # the member's uncompressed size, in its local header and in the central directory
+    _set_zip_field(data, b"PK\x03\x04", b"grasp_scores.npy", name_len_at=26, name_at=30,
+                   size_at=22, value=len(real))  # fmt: skip
+    _set_zip_field(data, b"PK\x01\x02", b"grasp_scores.npy", name_len_at=28, name_at=46,
+                   size_at=24, value=len(real))  # fmt: skip
     return _write(tmp / "lying_size.npz", bytes(data))
+
+
+def _set_zip_field(data: bytearray, signature: bytes, name: bytes, *, name_len_at: int,
+                   name_at: int, size_at: int, value: int) -> None:  # fmt: skip
+    """Overwrite a 4-byte field of the zip header (``signature``) whose file name is ``name``."""
+    pos = data.find(signature)
+    while pos >= 0:
+        n = int.from_bytes(data[pos + name_len_at : pos + name_len_at + 2], "little")
+        if data[pos + name_at : pos + name_at + n] == name:
+            data[pos + size_at : pos + size_at + 4] = value.to_bytes(4, "little")
+            return
+        pos = data.find(signature, pos + 4)
+    raise AssertionError(f"no {signature!r} header for {name!r}")
 
 
 def _object_frame_ids(tmp: Path, good: Path) -> Path:
