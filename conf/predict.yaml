@@ -36,6 +36,7 @@ device: cpu
 resample: true             # resample into the training camera when the checkpoint's is known
 heatmap_threshold: null    # null: the stage-2 run's decode threshold (default 0.5)
 min_distance: null         # null: the stage-2 run's (default 10 px)
+centre_nms: null           # null: the stage-2 run's; x the larger scale, same-class 3D centres (0: off)
 max_peaks: 50
 gs_threshold: 0.5          # grasps kept with success above this
 top_grasps: 5              # per object, in overlay.png, scene.glb and predictions.json

@@ -63,9 +63,10 @@ model:
   # boxes are unit-diagonal cubes x scale (no shape decoding): IoU approximate, deg/cm exact
   val_pose_map: false
   decode:                      # scenegrasp.models.scene_net.decode.decode_batch
-    threshold: 0.5
+    threshold: 0.3             # held-out peaks of a short run sit at 0.3-0.5 (paper: 0.5)
     min_distance: 10
     max_peaks: 50
+    centre_nms: 0.5            # same-class 3D centres closer than 0.5 x scale: one object
   shape_checkpoint: null       # a stage-1 checkpoint (for shape decoding; not used in training)
 
 data:

@@ -10,6 +10,7 @@ data:
 model:
   model_config:
     n_points: 512
+    grasp_prior: category_scale   # grasp logits = category x scale prior + the learned residual
   optimizer:
     lr: 1.0e-3
   scheduler:
@@ -18,7 +19,7 @@ model:
   scheduler_interval: step
 
 loss:
-  top_k: 128
+  top_k: null                # BCE over all points (top-k miscalibrates: README, stage 1)
 
 trainer:
   accelerator: cpu

@@ -1,6 +1,9 @@
 # @package _global_
 # Stage 2 of `scenegrasp pipeline`: the fast network preset on the demo scenes (scenes=demo,
-# 180 training frames at 320x256), about 8 min on 2 CPU cores; validation with pose mAP.
+# 450 training frames at 320x256), at most 11 min of fitting on 2 CPU cores; validation with
+# pose mAP and the pose diagnostics. The budget is what `scenegrasp pipeline` can spend within
+# its 30 min (install included); its learning curves (stage2/csv/metrics.csv) show that more
+# steps and more scenes still help (README, stage 2).
 data:
   root: ${paths.data_dir}/generated/scenes/demo
   embeddings_path: ${data.root}/embeddings.npz
@@ -17,8 +20,8 @@ model:
 
 trainer:
   accelerator: cpu
-  max_epochs: 14
-  max_time: "00:00:10:00"
+  max_epochs: 20
+  max_time: "00:00:11:00"
   log_every_n_steps: 5
   num_sanity_val_steps: 0
 

@@ -13,8 +13,8 @@
 # on a CPU (compute bound). So N = 2048 fits only 3-4 epochs in the hour, too
 # few for the grasp heads, which only train once the shape passes the Chamfer gate
 # (theta_chamfer 0.0028); N = 1024 fits ~10-15 (9 in the measured run, other jobs sharing the
-# machine). top_k keeps the paper's quarter of the points
-# (512 of 2048 -> 256 of 1024). Batch 16 gives 225 updates per epoch; Adam at lr 5e-4 (5x the
+# machine). The grasp loss is the BCE over all points (the paper's top-k miscalibrates), and
+# the grasp logits add the category x scale prior of the training labels. Batch 16 gives 225 updates per epoch; Adam at lr 5e-4 (5x the
 # paper's 1e-4, which is meant for a far longer run), halved every 900 steps (the paper's step
 # decay, counted in steps because how many epochs fit the hour depends on the machine).
 # max_time stops fitting at 50 min whatever the machine (validation included), which leaves
@@ -32,6 +32,7 @@ data:
 model:
   model_config:
     n_points: 1024           # decoded points
+    grasp_prior: category_scale   # grasp logits = category x scale prior + the learned residual
   optimizer:
     lr: 5.0e-4
   scheduler:
@@ -40,7 +41,7 @@ model:
   scheduler_interval: step
 
 loss:
-  top_k: 256
+  top_k: null                # BCE over all points (top-k miscalibrates: README, stage 1)
 
 trainer:
   accelerator: cpu

@@ -12,6 +12,8 @@ model_config:
   decoder_widths: [512, 1024]       # mlp: FC 129 -> 512 -> 1024 -> N * 20
   pointwise_width: 128              # pointwise: hidden width of its shared MLPs
   grasp_offset: true                # pointwise: a per-object grasp logit shared by its points
+  grasp_prior: none                 # none | category_scale: add the train-label prior logit
+  grasp_prior_bins: 4               # category_scale: scale bins per category
   n_width_bins: 10
   max_width: 0.08                   # Panda opening (m)
   use_scale: true                   # false: the no-scale ablation

@@ -1,13 +1,15 @@
 # The stage-2 loss: scenegrasp.losses.scene.SceneLossConfig (REFERENCE section 5).
-#   L = 100 MSE(heatmap) + 0.1 L1(embedding | embedding_mask) + 0.1 L1(pose | field_mask)
+#   L = 100 MSE(heatmap) + 0.1 L1(embedding | embedding_mask) + 10 L1(pose | field_mask)
 #     + 1 CE(segmentation) + 1 smooth-L1(depth | depth_target > depth_min)
 # Targets are NOT multiplied by 100 as in the public code (metres, unit rotations, raw
 # embeddings): x100 the embedding / pose weights for the public gradient scale.
-heatmap_weight: 100.0        # MSE on the sigmoid heatmap vs the Gaussian target
+heatmap_weight: 100.0        # of the heatmap term: 100 for mse, about 1 for focal
+heatmap_loss: mse            # mse (paper: on the sigmoid) | focal (CenterNet, on the logits)
 embedding_weight: 0.1
-pose_weight: 0.1             # rotation in the network's representation + t (m) + scale (m)
+pose_weight: 10.0            # paper 0.1; x100: the pose term must reach the shared trunk (README, stage 2)
 segmentation_weight: 1.0
 depth_weight: 1.0
 depth_beta: 1.0              # smooth-L1 transition (m)
 depth_min: 0.0               # depth pixels with target > this count
 ignore_index: -100           # segmentation label left out of the CE
+nocs_weight: 3.0             # L1 of the NOCS map on the instances' pixels (scene_net nocs_head only)

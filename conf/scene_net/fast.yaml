@@ -23,6 +23,10 @@ config:
   num_classes: 7                    # background + 6 NOCS categories
   embedding_dim: 128                # the stage-1 AE's embedding
   rotation: 9d                      # 9d (SVD-orthonormalised) | 6d (Gram-Schmidt)
+  pose_encoding: anchored           # anchored (cell offsets, observed depth, ray) | absolute (paper)
+  scale_encoding: class_prior       # anchored scale: class_prior (x median training scale) | apparent (x depth)
+  nocs_head: false                  # + a dense NOCS-map head; decoding fits poses to it (nocs_fit)
+  nocs_pose: rotation               # what that fit gives: rotation | all (rotation, t, scale)
   depth_scale: 0.255                # input depth / 0.255 m (as the paper preset)
   rgb_mean: [0.485, 0.456, 0.406]   # ImageNet, on RGB in [0, 1]
   rgb_std: [0.229, 0.224, 0.225]

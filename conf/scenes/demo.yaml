@@ -5,7 +5,7 @@
 defaults:
   - default
   - _self_
-splits: {train: 60, val: 6, test: 10}
+splits: {train: 150, val: 6, test: 10}
 config:
   frames_per_scene: 3
   intrinsics: {fx: 288.75, fy: 288.75, cx: 159.5, cy: 127.5, width: 320, height: 256}

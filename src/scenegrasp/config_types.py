@@ -101,6 +101,7 @@ DECLARED: dict[str, dict[str, Declared]] = {
         "max_frames": Declared(INT, "10"),
         "min_distance": Declared(INT, "10"),
         "heatmap_threshold": Declared(NUMBER, "0.5"),
+        "centre_nms": Declared(NUMBER, "0.5"),
     },
     "eval": {"max_frames": Declared(INT, "10")},
 }

@@ -154,6 +154,47 @@ def _run(step: Step, args: Sequence[str], log_dir: Path) -> None:
         )
 
 
+#: The main job's floors (issue 15): (label, metrics.json section, key, floor in %, strict).
+PIPELINE_FLOORS = (
+    ("IoU25", "pose_scalars", "iou25", 40.0, False),
+    ("10deg10cm", "pose_scalars", "10deg10cm", 15.0, False),
+    ("grasp max coverage", "grasps", "grasp/max_coverage", 0.0, True),
+)
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _floor_lines(out: Path) -> list[str]:
+    """The measured figures beside the main job's floors, and stage 1 beside its prior."""
+    lines = ["", "## Floors", "", "| figure | measured | floor | met |", "|---|---|---|---|"]
+    metrics = _read_json(out / "eval" / "metrics.json") or {}
+    for label, section, key, floor, strict in PIPELINE_FLOORS:
+        value = (metrics.get(section) or {}).get(key)
+        if value is None:
+            lines.append(f"| {label} | - | {'>' if strict else '>='} {floor:g} | no |")
+            continue
+        pct = 100.0 * float(value)
+        met = pct > floor if strict else pct >= floor
+        lines.append(f"| {label} | {pct:.1f} | {'>' if strict else '>='} {floor:g} | "
+                     f"{'yes' if met else 'no'} |")  # fmt: skip
+    stage1 = (_read_json(out / "stage1" / "metrics.json") or {}).get("test") or {}
+    for key, label in (("gs_ap", "pooled"), ("gs_ap_object", "per-object")):
+        model, prior = stage1.get(f"test/{key}"), stage1.get(f"test/prior_{key}")
+        if model is None or prior is None:
+            continue
+        margin = float(model) - float(prior)
+        lines.append(f"| stage 1 {label} grasp AP, model - category x scale prior | "
+                     f"{float(model):.3f} - {float(prior):.3f} = {margin:+.3f} | > 0 | "
+                     f"{'yes' if margin > 0 else 'no'} |")  # fmt: skip
+    return lines
+
+
 def _summary(cfg: DictConfig, record: dict[str, Any]) -> str:
     out = Path(str(cfg.out_dir))
     lines = ["# scenegrasp pipeline", "",
@@ -163,6 +204,7 @@ def _summary(cfg: DictConfig, record: dict[str, Any]) -> str:
     for name, info in record["steps"].items():
         seconds = "skipped" if info.get("skipped") else f"{info['seconds']:.0f}"
         lines.append(f"| {name} | {seconds} | `scenegrasp {' '.join(info['args'])}` |")
+    lines += _floor_lines(out)
     tables = out / "eval" / "tables.md"
     if tables.is_file():
         lines += ["", tables.read_text().strip()]

@@ -114,3 +114,27 @@ def test_the_whole_pipeline_on_tiny_data(tiny_object_set, tmp_path):
     # a second run skips every finished step
     again = run_pipeline(cfg)
     assert all(info.get("skipped") for name, info in again["steps"].items() if name != "scenes")
+
+
+def test_summary_floors_read_the_eval_and_stage1_metrics(tmp_path):
+    from scenegrasp.pipeline import _floor_lines
+
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "stage1").mkdir()
+    (tmp_path / "eval" / "metrics.json").write_text(json.dumps(
+        {"pose_scalars": {"iou25": 0.52, "10deg10cm": 0.1}, "grasps": {"grasp/max_coverage": 0.0}}
+    ))  # fmt: skip
+    (tmp_path / "stage1" / "metrics.json").write_text(json.dumps(
+        {"test": {"test/gs_ap": 0.6, "test/prior_gs_ap": 0.5}}
+    ))  # fmt: skip
+    rows = {line.split(" | ")[0].strip("| "): line for line in _floor_lines(tmp_path)}
+    assert rows["IoU25"].endswith("| 52.0 | >= 40 | yes |")
+    assert rows["10deg10cm"].endswith("| 10.0 | >= 15 | no |")
+    assert rows["grasp max coverage"].endswith("| 0.0 | > 0 | no |")
+    assert (
+        "0.600 - 0.500 = +0.100 | > 0 | yes"
+        in rows["stage 1 pooled grasp AP, model - category x scale prior"]
+    )
+    # a missing eval is shown as not met, not as a crash
+    (tmp_path / "eval" / "metrics.json").unlink()
+    assert all(line.endswith("| no |") for line in _floor_lines(tmp_path)[5:8])

@@ -15,6 +15,8 @@ One item is one frame (:class:`~scenegrasp.nocs.frame.NocsFrame`) and its target
     embedding_mask    (B, h, w)       bool
     field_heatmap     (B, 1, h, w)    float32
     instance_map      (B, h, w)       int64    row of the gt_* table, -1 elsewhere
+    nocs              (B, 3, H, W)    float32  NOCS-map target (see scene_targets)
+    nocs_mask         (B, H, W)       bool
     gt_inst_id        (B, M)          int64    the padded instance table (M = max_instances):
     gt_class_id       (B, M)          int64    see scene_targets.InstanceTable
     gt_rotation       (B, M, 3, 3)    float32
@@ -210,6 +212,10 @@ def _check_seed(value: int, name: str) -> int:
     return int(value)
 
 
+def _or_zeros(array: np.ndarray | None, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+    return np.zeros(shape, dtype=dtype) if array is None else array
+
+
 def _targets_to_tensors(targets: SceneTargets) -> dict[str, torch.Tensor]:
     out = {
         "heatmap": torch.from_numpy(targets.heatmap[None]),
@@ -221,6 +227,8 @@ def _targets_to_tensors(targets: SceneTargets) -> dict[str, torch.Tensor]:
         "embedding_mask": torch.from_numpy(targets.embedding_mask),
         "field_heatmap": torch.from_numpy(targets.field_heatmap[None]),
         "instance_map": torch.from_numpy(targets.instance_map.astype(np.int64)),
+        "nocs": torch.from_numpy(_or_zeros(targets.nocs, (3, *targets.heatmap.shape), np.float32)),
+        "nocs_mask": torch.from_numpy(_or_zeros(targets.nocs_mask, targets.heatmap.shape, bool)),
     }
     for name, array in targets.instances.arrays().items():
         out[f"gt_{name}"] = torch.from_numpy(array)
@@ -268,6 +276,19 @@ class SceneTargetDataset(Dataset):
             f"SceneTargetDataset(frames={len(self)}, augment={self.augment is not None}, "
             f"depth_noise={self.depth_noise is not None}, seed={self.seed})"
         )
+
+    def instance_scales(self, max_frames: int = 64) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) class ids and (N,) scales (m) of the posed objects (classes 1..6) of up to
+        ``max_frames`` frames spread evenly over the dataset (for a per-class scale prior)."""
+        n = len(self.frames)
+        picks = np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(int))
+        classes, scales = [], []
+        for i in picks:
+            for inst in self.frames[int(i)].instances:
+                if inst.class_id > 0 and inst.scale is not None and np.isfinite(inst.scale):
+                    classes.append(int(inst.class_id))
+                    scales.append(float(inst.scale))
+        return np.asarray(classes, dtype=np.int64), np.asarray(scales, dtype=np.float64)
 
     def set_epoch(self, epoch: int) -> None:
         """Epoch used by integer keys ``dataset[i]``."""

@@ -13,6 +13,9 @@ scene network is trained against::
     field_heatmap  (h, w)        float32  ``heatmap`` at the cells' sample pixels
     instance_map   (h, w)        int16    owner's row in the instance table, -1 elsewhere
     instances      InstanceTable          padded ground-truth table of ``max_instances`` rows
+    nocs           (3, H, W)     float32  canonical coordinates of the instances' pixels (NOCS
+                                          map; symmetric ones rotated like their pose target)
+    nocs_mask      (H, W)        bool     pixels of instances with targets and a finite NOCS
 
 with ``h, w = H / stride, W / stride``. Decisions, and why:
 
@@ -248,6 +251,8 @@ class SceneTargets:
     instance_map: np.ndarray
     instances: InstanceTable
     frame_id: str = ""
+    nocs: np.ndarray | None = None
+    nocs_mask: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------------------------
@@ -523,6 +528,7 @@ def make_scene_targets(
         table.handle_visible[k] = -1 if inst.handle_visible is None else int(inst.handle_visible)
         table.valid[k], table.embedding_valid[k] = True, vector is not None
 
+    nocs, nocs_mask = _nocs_targets(frame, selected, table)
     owner = _owners(selected, frame, config)
     field_mask = owner >= 0
     pose = np.zeros((POSE_DIM, *owner.shape), dtype=np.float32)
@@ -545,4 +551,30 @@ def make_scene_targets(
         instance_map=owner,
         instances=table,
         frame_id=frame.frame_id,
+        nocs=nocs,
+        nocs_mask=nocs_mask,
     )
+
+
+def _nocs_targets(
+    frame: NocsFrame, selected: list[_Selected], table: InstanceTable
+) -> tuple[np.ndarray, np.ndarray]:
+    """(3, H, W) float32 NOCS-map target and (H, W) bool mask of the selected instances' pixels
+    with a finite coordinate (all False for a frame without a NOCS map).
+
+    A symmetric instance's target rotation is ``R_c = R Ry(phi)``; its map is rotated to match,
+    ``p' = R_c^T R p``, so that the map and the pose target describe the same canonical frame.
+    """
+    nocs = np.zeros((3, *frame.shape), dtype=np.float32)
+    mask = np.zeros(frame.shape, dtype=bool)
+    if frame.coord is None:
+        return nocs, mask
+    for k, sel in enumerate(selected):
+        rows, cols = sel.pixels
+        coords = frame.coord[rows, cols].astype(np.float64)  # (n, 3)
+        finite = np.isfinite(coords).all(axis=1)
+        to_target = table.rotation[k].astype(np.float64).T @ table.rotation_raw[k]
+        coords = coords[finite] @ to_target.T
+        nocs[:, rows[finite], cols[finite]] = coords.T
+        mask[rows[finite], cols[finite]] = True
+    return nocs, mask

@@ -55,7 +55,7 @@ class PlantedPeaks:
     """A scene network whose heatmap is replaced by ``k`` peaks (a timing harness).
 
     The peaks lie on a grid, ``spacing`` px apart (more than the predictor's ``min_distance``);
-    the segmentation is pushed to class 1 and the scale channel made positive, so every peak
+    the segmentation is pushed to class 1 and the scale (anchored: the depth) made positive, so every peak
     survives decoding. All other outputs are the wrapped network's.
     """
 
@@ -65,6 +65,9 @@ class PlantedPeaks:
         self.k = int(k)
         self.spacing = int(spacing)
         self.margin = int(margin)
+
+    def pose_decoding(self, depth: Tensor, intrinsics: Tensor) -> Any:
+        return self.net.pose_decoding(depth, intrinsics)
 
     def __call__(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
         outputs = dict(self.net(rgb, depth))
@@ -83,7 +86,10 @@ class PlantedPeaks:
         segmentation[:, 1] += 1e4
         outputs["segmentation"] = segmentation
         pose = outputs["pose"].clone()
-        pose[:, -1] = pose[:, -1].abs() + 0.1
+        if self.config.pose_encoding == "anchored":
+            pose[:, -2] = 0.0  # depth offset 0: every centre sits at its anchor, z > 0
+        else:
+            pose[:, -1] = pose[:, -1].abs() + 0.1
         outputs["pose"] = pose
         return outputs
 
@@ -160,7 +166,12 @@ def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, prese
             export_decoder(ae, folder / "shape_decoder.onnx")
             info = DecoderInfo(int(ae.config.embedding_dim), float(ae.decoder.max_width))
             result["onnxruntime"] = (
-                OnnxSceneNet(folder / "scene_net.onnx", net.config, threads),
+                OnnxSceneNet(
+                    folder / "scene_net.onnx",
+                    net.config,
+                    threads,
+                    net.scale_prior.tolist() if net.uses_scale_prior else None,
+                ),
                 OnnxShapeDecoder(folder / "shape_decoder.onnx", info, threads),
             )
         else:
@@ -242,6 +253,7 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
                             predictor = Predictor(
                                 PlantedPeaks(scene_net, k), decoder,
                                 channels_last=bool(cfg.channels_last), max_peaks=max(ks),
+                                centre_nms=0.0,  # planted peaks are not objects: keep all K
                             )  # fmt: skip
                             totals, stages = _time_predict(predictor, frame, k, repeats, warmup)
                             ms = 1e3 * statistics.median(totals)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,10 +26,11 @@ from scenegrasp.inference.onnx_export import (
     DECODER_OUTPUTS,
     EXPORT_FORMAT_VERSION,
     MANIFEST_FILE,
-    NET_OUTPUTS,
+    net_outputs,
 )
 from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
 from scenegrasp.models.scene_net.network import SceneGraspNetConfig, check_scene_inputs
+from scenegrasp.models.scene_net.pose_anchor import PoseAnchor, decode_anchor
 
 __all__ = ["DecoderInfo", "OnnxSceneNet", "OnnxShapeDecoder", "open_session", "read_manifest"]
 
@@ -94,9 +95,17 @@ class OnnxSceneNet:
     """
 
     def __init__(self, path: str | os.PathLike[str], config: SceneGraspNetConfig,
-                 threads: int | None = None) -> None:  # fmt: skip
+                 threads: int | None = None,
+                 scale_prior: Sequence[float] | None = None) -> None:  # fmt: skip
         self.config = config
         self.session = open_session(path, threads)
+        self.scale_prior = None if scale_prior is None else torch.tensor(scale_prior)
+
+    def pose_decoding(self, depth: Tensor, intrinsics: Tensor) -> PoseAnchor | None:
+        """What decoding the outputs needs besides them (see
+        :func:`~scenegrasp.models.scene_net.pose_anchor.decode_anchor`)."""
+        prior = None if self.scale_prior is None else self.scale_prior.to(depth.device)
+        return decode_anchor(self.config, depth, intrinsics, prior)
 
     def __call__(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
         """(B, 3, H, W) RGB [0, 1], (B, 1, H, W) depth m; H, W multiples of 32."""
@@ -105,8 +114,9 @@ class OnnxSceneNet:
             "rgb": np.ascontiguousarray(rgb.detach().cpu().float().numpy()),
             "depth": np.ascontiguousarray(depth.detach().cpu().float().numpy()),
         }
-        outputs = self.session.run(list(NET_OUTPUTS), feeds)
-        return {k: torch.from_numpy(v) for k, v in zip(NET_OUTPUTS, outputs, strict=True)}
+        names = net_outputs(self.config)
+        outputs = self.session.run(list(names), feeds)
+        return {k: torch.from_numpy(v) for k, v in zip(names, outputs, strict=True)}
 
 
 @dataclass(frozen=True)
@@ -125,8 +135,12 @@ class OnnxShapeDecoder:
                  threads: int | None = None) -> None:  # fmt: skip
         self.config = info
         self.session = open_session(path, threads)
+        #: the graph takes NOCS class ids (a decoder with a category x scale grasp prior)
+        self.takes_category = "category" in {i.name for i in self.session.get_inputs()}
 
-    def decode(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
+    def decode(
+        self, embedding: Tensor, scale: Tensor, category: Tensor | None = None
+    ) -> ShapeGraspOutput:
         e = self.config.embedding_dim
         if embedding.ndim != 2 or embedding.shape[1] != e or scale.shape != embedding.shape[:1]:
             raise ValueError(
@@ -137,6 +151,13 @@ class OnnxShapeDecoder:
             "embedding": np.ascontiguousarray(embedding.detach().cpu().float().numpy()),
             "scale": np.ascontiguousarray(scale.detach().cpu().float().numpy()),
         }
+        if self.takes_category:
+            if category is None or category.shape != scale.shape:
+                raise ValueError(
+                    "this decoder adds the category x scale grasp prior: pass category=(K,) "
+                    "int64 NOCS class ids"
+                )
+            feeds["category"] = np.ascontiguousarray(category.detach().cpu().long().numpy())
         out = dict(zip(DECODER_OUTPUTS, self.session.run(list(DECODER_OUTPUTS), feeds),
                        strict=True))  # fmt: skip
         return ShapeGraspOutput(**{k: torch.from_numpy(v) for k, v in out.items()},
@@ -150,9 +171,12 @@ def load_onnx_networks(directory: str | os.PathLike[str], threads: int | None = 
 
     folder = Path(directory)
     manifest = read_manifest(folder)
-    config = dataclass_from_config(SceneGraspNetConfig, manifest["net_config"], "net_config")
+    # exports from before pose_encoding existed hold the paper's absolute pose channels
+    saved = {"pose_encoding": "absolute", **dict(manifest["net_config"])}
+    config = dataclass_from_config(SceneGraspNetConfig, saved, "net_config")
     decoder = manifest["decoder"]
     info = DecoderInfo(int(decoder["embedding_dim"]), float(decoder["max_width"]))
-    net = OnnxSceneNet(folder / manifest["scene_net"], config, threads)
+    net = OnnxSceneNet(folder / manifest["scene_net"], config, threads,
+                       manifest.get("scale_prior"))  # fmt: skip
     shape = OnnxShapeDecoder(folder / manifest["shape_decoder"], info, threads)
     return net, shape, manifest

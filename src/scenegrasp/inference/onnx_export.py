@@ -69,6 +69,7 @@ __all__ = [
     "export_predictor",
     "export_scene_net",
     "max_differences",
+    "net_outputs",
 ]
 
 SCENE_NET_FILE = "scene_net.onnx"
@@ -76,6 +77,14 @@ DECODER_FILE = "shape_decoder.onnx"
 MANIFEST_FILE = "export.json"
 EXPORT_FORMAT_VERSION = 1
 NET_OUTPUTS = ("heatmap", "segmentation", "embedding", "pose")
+
+
+def net_outputs(config: Any) -> tuple[str, ...]:
+    """The exported outputs of a network with ``config``: :data:`NET_OUTPUTS`, and ``nocs``
+    when it has a NOCS head (the decoder fits rotations to it)."""
+    return (*NET_OUTPUTS, "nocs") if getattr(config, "nocs_head", False) else NET_OUTPUTS
+
+
 DECODER_OUTPUTS = ("points", "grasp_logit", "width_logits", "baseline", "approach")
 DEFAULT_OPSET = 17
 
@@ -93,19 +102,28 @@ class _NetGraph(nn.Module):
 
     def forward(self, rgb: Tensor, depth: Tensor) -> tuple[Tensor, ...]:
         outputs = self.net(rgb, depth)
-        return tuple(outputs[k] for k in NET_OUTPUTS)
+        return tuple(outputs[k] for k in net_outputs(self.net.config))
 
 
 class _DecoderGraph(nn.Module):
-    """The stage-1 decoder with a tuple of :data:`DECODER_OUTPUTS`."""
+    """The stage-1 decoder with a tuple of :data:`DECODER_OUTPUTS`; a decoder with a category x
+    scale grasp prior takes a third input, ``category`` (K,) int64."""
 
     def __init__(self, autoencoder: ShapeGraspAE) -> None:
         super().__init__()
         self.autoencoder = autoencoder
 
-    def forward(self, embedding: Tensor, scale: Tensor) -> tuple[Tensor, ...]:
-        decoded = self.autoencoder.decode(embedding, scale)
+    def forward(
+        self, embedding: Tensor, scale: Tensor, category: Tensor | None = None
+    ) -> tuple[Tensor, ...]:
+        decoded = self.autoencoder.decode(embedding, scale, category=category)
         return tuple(getattr(decoded, k) for k in DECODER_OUTPUTS)
+
+
+def decoder_inputs(autoencoder: Any) -> tuple[str, ...]:
+    """The decoder graph's inputs: ``embedding``, ``scale`` (and ``category`` with a prior)."""
+    prior = getattr(autoencoder, "prior_table", None) is not None
+    return ("embedding", "scale", "category") if prior else ("embedding", "scale")
 
 
 def _export(module: nn.Module, args: tuple[Tensor, ...], path: Path, inputs: Sequence[str],
@@ -139,9 +157,11 @@ def export_scene_net(net: SceneGraspNet, path: str | os.PathLike[str], height: i
     spatial = {0: "batch", 2: "height", 3: "width"}
     cells = {0: "batch", 2: "cell_height", 3: "cell_width"}
     dynamic = {"rgb": spatial, "depth": spatial, "heatmap": spatial, "segmentation": spatial,
-               "embedding": cells, "pose": cells}  # fmt: skip
+               "embedding": cells, "pose": cells, "nocs": spatial}  # fmt: skip
+    names = net_outputs(net.config)
+    dynamic = {k: v for k, v in dynamic.items() if k in (*names, "rgb", "depth")}
     out = Path(path)
-    _export(_NetGraph(net).eval(), (rgb, depth), out, ("rgb", "depth"), NET_OUTPUTS, dynamic, opset)
+    _export(_NetGraph(net).eval(), (rgb, depth), out, ("rgb", "depth"), names, dynamic, opset)
     return out
 
 
@@ -150,11 +170,15 @@ def export_decoder(autoencoder: ShapeGraspAE, path: str | os.PathLike[str],
     """Write the stage-1 decoder (``autoencoder.decode``) to ``path`` with a dynamic K."""
     e = int(autoencoder.config.embedding_dim)
     embedding, scale = torch.randn(3, e), torch.tensor([0.1, 0.2, 0.3])
+    inputs = decoder_inputs(autoencoder)
+    args: tuple[Tensor, ...] = (embedding, scale)
+    if "category" in inputs:
+        args = (*args, torch.tensor([1, 2, 3]))
     objects = {0: "objects"}
-    dynamic = {name: objects for name in ("embedding", "scale", *DECODER_OUTPUTS)}
+    dynamic = {name: objects for name in (*inputs, *DECODER_OUTPUTS)}
     out = Path(path)
-    _export(_DecoderGraph(autoencoder).eval(), (embedding, scale), out, ("embedding", "scale"),
-            DECODER_OUTPUTS, dynamic, opset)  # fmt: skip
+    _export(_DecoderGraph(autoencoder).eval(), args, out, inputs, DECODER_OUTPUTS, dynamic,
+            opset)  # fmt: skip
     return out
 
 
@@ -197,6 +221,11 @@ def _check_tolerance(label: str, diffs: Mapping[str, Mapping[str, float]], atol:
         raise ExportError(f"{label}: onnxruntime differs from torch beyond the tolerance ({worst})")
 
 
+def _scale_prior(net: SceneGraspNet) -> list[float] | None:
+    """The network's fitted scale references per class (``None`` when it has none)."""
+    return [float(v) for v in net.scale_prior] if net.uses_scale_prior else None
+
+
 def _verify(predictor: Predictor, directory: Path, sizes: Sequence[tuple[int, int]],
             counts: Sequence[int], atol: float) -> dict[str, Any]:  # fmt: skip
     from scenegrasp.inference.onnx_backend import open_session
@@ -209,8 +238,9 @@ def _verify(predictor: Predictor, directory: Path, sizes: Sequence[tuple[int, in
         depth = 0.4 + torch.rand(1, 1, h, w, generator=generator)
         with torch.inference_mode():
             reference = _NetGraph(predictor.net)(rgb, depth)  # type: ignore[arg-type]
-        got = net_session.run(list(NET_OUTPUTS), {"rgb": rgb.numpy(), "depth": depth.numpy()})
-        diffs = max_differences(reference, got, NET_OUTPUTS)
+        names = net_outputs(predictor.net.config)
+        got = net_session.run(list(names), {"rgb": rgb.numpy(), "depth": depth.numpy()})
+        diffs = max_differences(reference, got, names)
         _check_tolerance(f"scene network at {h}x{w}", diffs, atol)
         checks[f"scene_net_{h}x{w}"] = diffs
     decoder_session = open_session(directory / DECODER_FILE)
@@ -218,12 +248,18 @@ def _verify(predictor: Predictor, directory: Path, sizes: Sequence[tuple[int, in
     for k in counts:
         embedding = torch.randn(k, e, generator=generator)
         scale = 0.05 + 0.3 * torch.rand(k, generator=generator)
+        category = torch.randint(1, 7, (k,), generator=generator)
+        feeds = {"embedding": embedding.numpy(), "scale": scale.numpy()}
+        with_category = "category" in decoder_inputs(predictor.autoencoder)
+        if with_category:
+            feeds["category"] = category.numpy()
         with torch.inference_mode():
-            reference = _DecoderGraph(predictor.autoencoder)(embedding, scale)  # type: ignore[arg-type]
+            reference = _DecoderGraph(predictor.autoencoder)(  # type: ignore[arg-type]
+                embedding, scale, category if with_category else None
+            )
             raw = predictor.autoencoder.decoder.raw(embedding, scale)  # type: ignore[attr-defined]
             norms = gram_schmidt_norms(raw[..., 4:7], raw[..., 7:10])
-        got = decoder_session.run(list(DECODER_OUTPUTS),
-                                  {"embedding": embedding.numpy(), "scale": scale.numpy()})  # fmt: skip
+        got = decoder_session.run(list(DECODER_OUTPUTS), feeds)
         conditioning = {"baseline": norms[0].numpy(), "approach": norms[1].numpy()}
         diffs = max_differences(reference, got, DECODER_OUTPUTS, conditioning)
         _check_tolerance(f"shape decoder with K={k}", diffs, atol)
@@ -271,6 +307,7 @@ def export_predictor(
         "scene_net": SCENE_NET_FILE,
         "shape_decoder": DECODER_FILE,
         "net_config": dataclasses.asdict(predictor.net.config),
+        "scale_prior": _scale_prior(predictor.net),
         "decoder": {
             "embedding_dim": int(predictor.autoencoder.config.embedding_dim),
             "max_width": float(predictor.autoencoder.decoder.max_width),  # type: ignore[attr-defined]

@@ -160,7 +160,8 @@ def object_summary(obj: InferenceObject, top_grasps: int) -> dict[str, Any]:
 
 
 def _predictor(cfg: DictConfig) -> Predictor:
-    overrides = {k: cfg[k] for k in ("heatmap_threshold", "min_distance") if cfg.get(k) is not None}
+    overrides = {k: cfg[k] for k in ("heatmap_threshold", "min_distance", "centre_nms")
+                 if cfg.get(k) is not None}  # fmt: skip
     settings = {"resample": bool(cfg.get("resample", True)),
                 "max_peaks": int(cfg.get("max_peaks", 50)),
                 "gs_threshold": float(cfg.get("gs_threshold", 0.5)), **overrides}  # fmt: skip

@@ -71,6 +71,7 @@ from scenegrasp.models.scene_net.network import (
     SIZE_DIVISOR,
     SceneGraspNetConfig,
 )
+from scenegrasp.models.scene_net.pose_anchor import PoseAnchor
 from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
     load_shapegrasp_checkpoint,
@@ -114,6 +115,8 @@ class SceneNetwork(Protocol):
     config: SceneGraspNetConfig
 
     def __call__(self, rgb: Tensor, depth: Tensor) -> Mapping[str, Tensor]: ...
+
+    def pose_decoding(self, depth: Tensor, intrinsics: Tensor) -> PoseAnchor | None: ...
 
 
 class ShapeModel(ShapeDecoder, Protocol):
@@ -290,6 +293,7 @@ class PreparedInput:
         to_original: (2, 3) affine map of network pixels (u', v', 1) to original pixels (u, v).
         original_shape: (H, W) of the input image.
         resampled: whether the virtual-camera resampling was applied.
+        K: (3, 3) intrinsics of the network's image (the training camera when resampled).
     """
 
     rgb: np.ndarray
@@ -297,6 +301,7 @@ class PreparedInput:
     to_original: np.ndarray
     original_shape: tuple[int, int]
     resampled: bool
+    K: np.ndarray
 
 
 def _virtual_map(K: np.ndarray, train: TrainingCamera) -> np.ndarray:
@@ -370,13 +375,23 @@ class InferenceObject:
         return self.scale * self.size
 
 
+def canonical_box_size(points: np.ndarray) -> np.ndarray:
+    """(3,) canonical box extents of decoded (N, 3) canonical points, scaled to a unit diagonal.
+
+    The canonical frame is unit-diagonal by definition (the metric box is ``scale x size``, and
+    the scale head is trained on the box diagonal), so only the proportions of the decoded
+    shape's extents are used: a decoder that scatters a few points outside the object would
+    otherwise inflate the box the evaluation scores. No points: the unit-diagonal cube.
+    """
+    if len(points) == 0:
+        return np.full(3, 1.0 / math.sqrt(3.0))
+    extent = np.maximum(points.max(axis=0) - points.min(axis=0), MIN_SIZE)
+    return np.maximum(extent / np.linalg.norm(extent), MIN_SIZE)
+
+
 def _to_numpy(obj: ObjectPrediction, to_original: np.ndarray) -> InferenceObject:
     canonical = obj.points_canonical.detach().float().cpu().numpy()
-    size = (
-        np.maximum(canonical.max(axis=0) - canonical.min(axis=0), MIN_SIZE)
-        if len(canonical)
-        else np.full(3, 1.0 / math.sqrt(3.0))
-    )
+    size = canonical_box_size(canonical)
     v, u = (float(x) for x in obj.peak.cpu())
     peak = to_original @ np.array([u, v, 1.0])
     return InferenceObject(
@@ -434,6 +449,9 @@ class Predictor:
         resample: resample into the training camera when it is known.
         heatmap_threshold, min_distance, max_peaks, class_window: peak finding
             (:func:`~scenegrasp.models.scene_net.decode.find_peaks`, ``window_class``).
+        centre_nms: drop detections whose 3D centre another, higher-scoring one of the same
+            class overlaps (:func:`~scenegrasp.models.scene_net.decode.centre_suppression`;
+            0: off).
         gs_threshold: keep grasps with success above this.
         device: where the networks run.
         channels_last: run a torch network in channels-last memory format (usually faster
@@ -452,6 +470,7 @@ class Predictor:
         min_distance: int = 10,
         max_peaks: int = 50,
         class_window: int = 2,
+        centre_nms: float = 0.5,
         gs_threshold: float = 0.5,
         device: str | torch.device = "cpu",
         channels_last: bool = True,
@@ -478,6 +497,7 @@ class Predictor:
         self.min_distance = int(min_distance)
         self.max_peaks = int(max_peaks)
         self.class_window = int(class_window)
+        self.centre_nms = float(centre_nms)
         self.gs_threshold = float(gs_threshold)
 
     @classmethod
@@ -511,7 +531,7 @@ class Predictor:
         defaults: dict[str, Any] = {}
         if "threshold" in decode:
             defaults["heatmap_threshold"] = decode["threshold"]
-        for key in ("min_distance", "max_peaks", "class_window"):
+        for key in ("min_distance", "max_peaks", "class_window", "centre_nms"):
             if key in decode:
                 defaults[key] = decode[key]
         camera = train_camera if train_camera is not None else training_camera_from_checkpoint(ckpt)
@@ -548,6 +568,7 @@ class Predictor:
             "min_distance": self.min_distance,
             "max_peaks": self.max_peaks,
             "class_window": self.class_window,
+            "centre_nms": self.centre_nms,
             "gs_threshold": self.gs_threshold,
         }
 
@@ -570,18 +591,20 @@ class Predictor:
             if train is not None:
                 self._warn_focal(Kc, train)
             identity = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-            return PreparedInput(image, metres, identity, shape, False)
+            return PreparedInput(image, metres, identity, shape, False, Kc)
         to_original = _virtual_map(Kc, train)
         same = shape == (train.height, train.width) and np.allclose(to_original, np.eye(2, 3))
         if same:
-            return PreparedInput(image, metres, np.eye(2, 3), shape, False)
+            return PreparedInput(image, metres, np.eye(2, 3), shape, False, Kc)
         size = (train.width, train.height)
         flags = cv2.WARP_INVERSE_MAP
         warped_rgb = cv2.warpAffine(image, to_original, size, flags=cv2.INTER_LINEAR | flags,
                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
         warped_depth = cv2.warpAffine(metres, to_original, size, flags=cv2.INTER_NEAREST | flags,
                                       borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
-        return PreparedInput(np.clip(warped_rgb, 0.0, 1.0), warped_depth, to_original, shape, True)
+        return PreparedInput(
+            np.clip(warped_rgb, 0.0, 1.0), warped_depth, to_original, shape, True, train.K
+        )
 
     @staticmethod
     def _warn_focal(K: np.ndarray, train: TrainingCamera) -> None:
@@ -606,6 +629,14 @@ class Predictor:
         with torch.inference_mode():
             outputs = self.net(rgb, depth)
         return _crop_outputs(outputs, h, w)
+
+    def _anchor(self, prepared: PreparedInput, outputs: Mapping[str, Tensor]) -> PoseAnchor | None:
+        """What an anchored pose field is decoded against: the network's input depth and K."""
+        device = outputs["pose"].device
+        depth = torch.from_numpy(np.ascontiguousarray(prepared.depth, dtype=np.float32))
+        return self.net.pose_decoding(
+            depth[None, None].to(device), torch.from_numpy(np.asarray(prepared.K, dtype=np.float32))
+        )
 
     def predict(
         self,
@@ -637,6 +668,8 @@ class Predictor:
                 gs_threshold=self.gs_threshold,
                 class_window=self.class_window,
                 lap=lap,
+                centre_nms=self.centre_nms,
+                anchor=self._anchor(prepared, outputs),
             )[0]
         objects = [_to_numpy(o, prepared.to_original) for o in decoded]
         if objects:

@@ -1,4 +1,4 @@
-"""The stage-2 (SceneGrasp-Net) loss: five weighted terms (REFERENCE section 5).
+"""The stage-2 (SceneGrasp-Net) loss: weighted terms (REFERENCE section 5, and a NOCS term).
 
 ::
 
@@ -7,6 +7,7 @@
       + w_pose * masked L1(pose, target; field_mask)                      (x0.1)
       + w_segmentation * cross-entropy(segmentation logits, class ids)    (x1)
       + w_depth * smooth-L1(depth, depth_target; depth_target > 0)        (x1)
+      + w_nocs * masked L1(nocs, NOCS map; nocs_mask)                      (x3, NOCS head only)
 
 Decisions:
 
@@ -18,7 +19,11 @@ Decisions:
 * **Rotation.** The targets hold R row-major (9 numbers); they are encoded with
   :func:`~scenegrasp.models.scene_net.rotation.rotation_to_output` in the network's
   representation (``"9d"``: as is; ``"6d"``: the first two columns), so the L1 compares raw
-  channels with raw channels. Translation (m) and scale (m) are compared as they are.
+  channels with raw channels. ``pose_encoding="absolute"``: translation (m) and scale (m) are
+  compared as they are; ``"anchored"``: every target is first encoded relative to its cell,
+  the cell's observed input depth and its viewing ray
+  (:mod:`~scenegrasp.models.scene_net.pose_anchor`), which needs the batch's input ``depth``
+  and ``intrinsics``.
 * **Units.** The public code multiplies the pose and embedding targets by 100; we do not (the
   targets are metres, unit rotations and raw embeddings). Multiply ``pose_weight`` /
   ``embedding_weight`` by 100 for the public code's gradient scale of an L1 term.
@@ -33,21 +38,36 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from scenegrasp.models.scene_net.decode import CELL_STRIDE
+from scenegrasp.models.scene_net.pose_anchor import (
+    PoseAnchor,
+    anchor_for,
+    anchored_targets_at,
+    check_pose_encoding,
+)
 from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
 
 __all__ = [
+    "HEATMAP_LOSSES",
     "LOSS_TERMS",
     "SceneLossConfig",
     "depth_loss",
     "encode_pose_target",
+    "heatmap_focal_loss",
     "heatmap_loss",
     "masked_l1",
+    "nocs_loss",
+    "owner_classes",
+    "pose_pairs",
     "scene_loss",
     "segmentation_loss",
 ]
 
+#: The heatmap terms :class:`SceneLossConfig` offers.
+HEATMAP_LOSSES = ("mse", "focal")
 #: The weighted terms :func:`scene_loss` returns besides ``"loss"`` (their sum).
-LOSS_TERMS = ("loss_heatmap", "loss_embedding", "loss_pose", "loss_segmentation", "loss_depth")
+LOSS_TERMS = ("loss_heatmap", "loss_embedding", "loss_pose", "loss_segmentation", "loss_depth",
+              "loss_nocs")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -55,7 +75,9 @@ class SceneLossConfig:
     """Weights and options of :func:`scene_loss` (defaults: REFERENCE section 5).
 
     Attributes:
-        heatmap_weight: of the heatmap MSE (on the sigmoid).
+        heatmap_weight: of the heatmap term.
+        heatmap_loss: ``"mse"`` (the paper's, on the sigmoid; weight 100) or ``"focal"``
+            (:func:`heatmap_focal_loss` on the logits; weight about 1).
         embedding_weight: of the embedding masked L1 (``embedding_mask``).
         pose_weight: of the pose masked L1 (``field_mask``).
         segmentation_weight: of the segmentation cross-entropy.
@@ -63,9 +85,12 @@ class SceneLossConfig:
         depth_beta: smooth-L1 transition point (m).
         depth_min: depth targets above this (m) count (0: every pixel with a reading).
         ignore_index: segmentation label excluded from the cross-entropy.
+        nocs_weight: of the NOCS-map L1 (``nocs_mask`` pixels; only for a network with a
+            NOCS head, 0 otherwise).
     """
 
     heatmap_weight: float = 100.0
+    heatmap_loss: str = "mse"
     embedding_weight: float = 0.1
     pose_weight: float = 0.1
     segmentation_weight: float = 1.0
@@ -73,14 +98,19 @@ class SceneLossConfig:
     depth_beta: float = 1.0
     depth_min: float = 0.0
     ignore_index: int = -100
+    nocs_weight: float = 3.0
 
     def __post_init__(self) -> None:
         for name in ("heatmap_weight", "embedding_weight", "pose_weight", "segmentation_weight",
-                     "depth_weight", "depth_min"):  # fmt: skip
+                     "depth_weight", "depth_min", "nocs_weight"):  # fmt: skip
             value = float(getattr(self, name))
             if not value >= 0:
                 raise ValueError(f"loss.{name} must be >= 0, got {getattr(self, name)!r}")
             object.__setattr__(self, name, value)
+        if self.heatmap_loss not in HEATMAP_LOSSES:
+            raise ValueError(
+                f"loss.heatmap_loss must be one of {HEATMAP_LOSSES}, got {self.heatmap_loss!r}"
+            )
         if not float(self.depth_beta) > 0:
             raise ValueError(f"loss.depth_beta must be > 0, got {self.depth_beta!r}")
         object.__setattr__(self, "depth_beta", float(self.depth_beta))
@@ -113,6 +143,25 @@ def heatmap_loss(heatmap: Tensor, target: Tensor) -> Tensor:
     return F.mse_loss(heatmap, target.to(heatmap.dtype))
 
 
+def heatmap_focal_loss(logits: Tensor, target: Tensor, alpha: float = 2.0,
+                       beta: float = 4.0) -> Tensor:  # fmt: skip
+    """CenterNet's penalty-reduced focal loss of (B, 1, H, W) heatmap logits.
+
+    Pixels where the Gaussian target is 1 (each instance's peak pixel) are positives; every
+    other pixel is a negative whose weight ``(1 - target)^beta`` fades near a centre. The sum is
+    divided by the number of positives (at least 1), so each object weighs the same whatever its
+    size, and a peak is pushed all the way to 1 instead of the MSE's few-pixel compromise.
+    Computed from the logits (``logsigmoid``): finite at any logit.
+    """
+    t = target.to(logits.dtype)
+    positive = t >= 1.0 - 1e-6
+    p = torch.sigmoid(logits)
+    pos = (1.0 - p).pow(alpha) * F.logsigmoid(logits)
+    neg = (1.0 - t).pow(beta) * p.pow(alpha) * F.logsigmoid(-logits)
+    total = torch.where(positive, pos, neg).sum()
+    return -total / positive.sum().to(logits.dtype).clamp_min(1.0)
+
+
 def segmentation_loss(logits: Tensor, labels: Tensor, ignore_index: int = -100) -> Tensor:
     """Cross-entropy of (B, K, H, W) logits against (B, H, W) int64 class ids (pixel mean).
 
@@ -122,6 +171,17 @@ def segmentation_loss(logits: Tensor, labels: Tensor, ignore_index: int = -100) 
     if not bool(valid.any()):
         return logits.sum() * 0.0
     return F.cross_entropy(logits, labels.long(), ignore_index=ignore_index)
+
+
+def nocs_loss(outputs: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> Tensor:
+    """Mean L1 of the (B, 3, H, W) ``nocs`` output on the batch's ``nocs_mask`` pixels; 0 for a
+    network without a NOCS head or a batch without such pixels."""
+    if "nocs" not in outputs:
+        return outputs["pose"].sum() * 0.0
+    mask = batch["nocs_mask"].bool()[:, None].expand_as(outputs["nocs"])
+    diff = torch.where(mask, (outputs["nocs"] - batch["nocs"].to(outputs["nocs"].dtype)).abs(),
+                       torch.zeros_like(outputs["nocs"]))  # fmt: skip
+    return diff.sum() / mask.sum().to(diff.dtype).clamp_min(1.0)
 
 
 def depth_loss(depth: Tensor, target: Tensor, beta: float = 1.0, minimum: float = 0.0) -> Tensor:
@@ -144,11 +204,68 @@ def encode_pose_target(pose: Tensor, representation: str) -> Tensor:
     return torch.cat((rot, pose[:, 9:]), dim=1)
 
 
+def pose_pairs(
+    pose_output: Tensor,
+    pose_targets: Tensor,
+    field_mask: Tensor,
+    representation: str = "9d",
+    anchor: PoseAnchor | None = None,
+    stride: int = CELL_STRIDE,
+    cell_class: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """The pose channels and their targets at the ``field_mask`` cells, in the network's encoding.
+
+    Args:
+        pose_output: (B, R + 4, h, w) the network's pose map.
+        pose_targets: (B, 13, h, w) absolute targets ``[R row-major 9 | t 3 | s 1]``.
+        field_mask: (B, h, w) bool.
+        anchor: the input depth and intrinsics for an ``"anchored"`` network; ``None``: the
+            channels are absolute (the paper's).
+        cell_class: (B, h, w) int64 the class of each cell's owner (with ``anchor.scale_prior``).
+
+    Returns:
+        (N, R + 4) predictions and (N, R + 4) targets of the N masked cells.
+    """
+    target = encode_pose_target(pose_targets.to(pose_output.dtype), representation)
+    if target.shape != pose_output.shape:
+        raise ValueError(
+            f"pose output {tuple(pose_output.shape)} does not fit the {representation!r} "
+            f"targets {tuple(target.shape)}"
+        )
+    cells = field_mask.bool().nonzero()
+    b, i, j = cells.unbind(-1)
+    pred = pose_output.permute(0, 2, 3, 1)[b, i, j]
+    if anchor is None:
+        return pred, target.permute(0, 2, 3, 1)[b, i, j]
+    classes = None if cell_class is None else cell_class[b, i, j]
+    with torch.no_grad():
+        anchored = anchored_targets_at(pose_targets, cells, anchor, stride, representation,
+                                       classes)  # fmt: skip
+    return pred, anchored.to(pred.dtype)
+
+
+def owner_classes(instance_map: Tensor, gt_class_id: Tensor) -> Tensor:
+    """(B, h, w) the class id of each cell's owner (0 for cells without one), from the batch's
+    ``instance_map`` (B, h, w) rows into ``gt_class_id`` (B, M)."""
+    rows = instance_map.long().clamp_min(0)
+    classes = torch.gather(gt_class_id.long(), 1, rows.flatten(1)).view_as(rows)
+    return torch.where(instance_map >= 0, classes, torch.zeros_like(classes))
+
+
+def _pair_l1(pred: Tensor, target: Tensor) -> Tensor:
+    """Mean ``|pred - target|`` over (N, C) pairs; exactly 0 (no gradient) for N = 0."""
+    if pred.shape[0] == 0:
+        return pred.sum() * 0.0
+    return (pred - target).abs().mean()
+
+
 def scene_loss(
     outputs: Mapping[str, Tensor],
     batch: Mapping[str, Tensor],
     config: SceneLossConfig | None = None,
     representation: str = "9d",
+    pose_encoding: str = "absolute",
+    scale_prior: Tensor | None = None,
 ) -> dict[str, Tensor]:
     """The stage-2 loss of one batch.
 
@@ -158,42 +275,57 @@ def scene_loss(
             ``embedding`` (B, E, h, w), ``pose`` (B, R + 4, h, w)).
         batch: :class:`~scenegrasp.data.scene_data.SceneDataModule` batch keys ``heatmap``,
             ``segmentation``, ``depth_target``, ``embedding``, ``pose``, ``field_mask``,
-            ``embedding_mask``.
+            ``embedding_mask``, and for ``pose_encoding="anchored"`` the input ``depth`` and
+            ``intrinsics``.
         config: the weights (default :class:`SceneLossConfig`).
         representation: the network's rotation representation (``"9d"`` / ``"6d"``).
+        pose_encoding: the network's pose channels (``"absolute"`` / ``"anchored"``).
+        scale_prior: (num_classes,) an anchored network's scale references per class (its
+            ``scale_prior`` buffer); needs the batch's ``instance_map`` and ``gt_class_id``.
 
     Returns:
         ``"loss"`` (the weighted sum, with its graph), the weighted terms of
         :data:`LOSS_TERMS` (with graphs; they sum to ``"loss"``) and the unweighted pose parts
-        ``"pose_rotation"``, ``"pose_translation"``, ``"pose_scale"`` (detached diagnostics).
+        ``"pose_rotation"``, ``"pose_translation"``, ``"pose_scale"`` (detached diagnostics, in
+        the encoding's units).
     """
     cfg = config if config is not None else SceneLossConfig()
-    pose_target = encode_pose_target(batch["pose"].to(outputs["pose"].dtype), representation)
-    if pose_target.shape != outputs["pose"].shape:
-        raise ValueError(
-            f"pose output {tuple(outputs['pose'].shape)} does not fit the {representation!r} "
-            f"targets {tuple(pose_target.shape)}"
-        )
-    field_mask = batch["field_mask"].bool()
+    anchor, cell_class = None, None
+    if check_pose_encoding(pose_encoding) == "anchored":
+        base = anchor_for(pose_encoding, batch["depth"], batch["intrinsics"])
+        assert base is not None
+        anchor = PoseAnchor(base.depth, base.intrinsics, scale_prior=scale_prior)
+        if scale_prior is not None:
+            cell_class = owner_classes(batch["instance_map"], batch["gt_class_id"])
+    pred, target = pose_pairs(
+        outputs["pose"], batch["pose"], batch["field_mask"], representation, anchor,
+        cell_class=cell_class,
+    )  # fmt: skip
     terms = {
-        "loss_heatmap": cfg.heatmap_weight * heatmap_loss(outputs["heatmap"], batch["heatmap"]),
+        "loss_heatmap": cfg.heatmap_weight
+        * (
+            heatmap_focal_loss(outputs["heatmap_logits"], batch["heatmap"])
+            if cfg.heatmap_loss == "focal"
+            else heatmap_loss(outputs["heatmap"], batch["heatmap"])
+        ),
         "loss_embedding": cfg.embedding_weight
         * masked_l1(
             outputs["embedding"],
             batch["embedding"].to(outputs["embedding"].dtype),
             batch["embedding_mask"].bool(),
         ),
-        "loss_pose": cfg.pose_weight * masked_l1(outputs["pose"], pose_target, field_mask),
+        "loss_pose": cfg.pose_weight * _pair_l1(pred, target),
         "loss_segmentation": cfg.segmentation_weight
         * segmentation_loss(outputs["segmentation"], batch["segmentation"], cfg.ignore_index),
         "loss_depth": cfg.depth_weight
         * depth_loss(outputs["depth"], batch["depth_target"], cfg.depth_beta, cfg.depth_min),
+        "loss_nocs": cfg.nocs_weight * nocs_loss(outputs, batch),
     }
     result: dict[str, Tensor] = {"loss": torch.stack(list(terms.values())).sum(), **terms}
-    r = pose_target.shape[1] - 4
+    r = target.shape[1] - 4
     with torch.no_grad():
-        pred, tgt = outputs["pose"].detach(), pose_target
+        pred = pred.detach()
         for name, sl in (("rotation", slice(0, r)), ("translation", slice(r, r + 3)),
                          ("scale", slice(r + 3, r + 4))):  # fmt: skip
-            result[f"pose_{name}"] = masked_l1(pred[:, sl], tgt[:, sl], field_mask)
+            result[f"pose_{name}"] = _pair_l1(pred[:, sl], target[:, sl])
     return result

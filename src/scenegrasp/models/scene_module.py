@@ -11,6 +11,9 @@
   against the batch's ``gt_*`` instance table, logged at the epoch's end as
   ``<split>/iou50``, ``<split>/10deg10cm``, ... No shape is decoded: a detection's box is a
   cube of diagonal ``scale`` (so IoU is approximate; the deg/cm pose metrics are exact);
+  always, the diagnostics of :class:`~scenegrasp.metrics.scene_diagnostics.SceneDiagnostics`
+  (median pose errors at the GT cells and at the decoded peaks beside a constant guess,
+  detection recall and precision at 10 px) as ``<split>/gtcell_t_z_cm``, ``<split>/det_recall``...;
 * ``configure_optimizers``: optimiser and scheduler from plain ``_target_`` mappings (as
   stage 1); :class:`WarmupPolynomialLR` (linear warm-up, then ``(1 - p)^power``) gets its
   ``total_steps`` (``null``) from the trainer and ``warmup_epochs`` turned into steps.
@@ -27,6 +30,7 @@ as such.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -44,6 +48,7 @@ from scenegrasp.evaluation.pose import GTFrame, GTObject
 from scenegrasp.evaluation.pose_metric import PoseMAP, scalar_metrics
 from scenegrasp.evaluation.predictions import FramePrediction, PredictedObject
 from scenegrasp.losses.scene import SceneLossConfig, scene_loss
+from scenegrasp.metrics.scene_diagnostics import SceneDiagnostics
 from scenegrasp.models.scene_net.decode import Detections, decode_batch
 from scenegrasp.models.scene_net.network import SceneGraspNet, SceneGraspNetConfig
 from scenegrasp.models.shape_grasp_module import (
@@ -72,6 +77,8 @@ __all__ = [
 
 CHECKPOINT_FORMAT_VERSION = 1
 #: Network-config fields that do not change the weights (not compared on load).
+log = logging.getLogger(__name__)
+
 RUNTIME_ONLY_FIELDS = frozenset({"check_inputs"})
 DEFAULT_OPTIMIZER: dict[str, Any] = {"_target_": "torch.optim.Adam", "lr": 6e-4}
 #: Canonical extents of the box a detection without a decoded shape gets: a unit-diagonal cube.
@@ -241,6 +248,10 @@ class SceneGraspModule(pl.LightningModule):
             }
         )
         self.net = SceneGraspNet(self.model_config)
+        #: pose errors at the GT cells / decoded peaks / a constant guess, detection recall
+        self._diagnostics = {
+            split: SceneDiagnostics(self.model_config.rotation) for split in ("val", "test")
+        }
         self.val_pose = PoseMAP() if val_pose_map else None
         self.test_pose = PoseMAP() if val_pose_map else None
         #: the run's resolved config (plain dict), saved into checkpoints; set by the train task
@@ -256,7 +267,10 @@ class SceneGraspModule(pl.LightningModule):
 
     def _loss(self, batch: Mapping[str, Any]) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         outputs = self.net(batch["rgb"], batch["depth"])
-        return outputs, scene_loss(outputs, batch, self.loss_config, self.model_config.rotation)
+        prior = self.net.scale_prior if self.net.uses_scale_prior else None
+        terms = scene_loss(outputs, batch, self.loss_config, self.model_config.rotation,
+                           self.model_config.pose_encoding, prior)  # fmt: skip
+        return outputs, terms
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
         if self.train_camera is None:
@@ -277,11 +291,13 @@ class SceneGraspModule(pl.LightningModule):
                  prog_bar=split == "val", batch_size=n, sync_dist=True)  # fmt: skip
         self.log_dict({f"{split}/{k}": _scalar(v) for k, v in terms.items() if k != "loss"},
                       on_step=False, on_epoch=True, batch_size=n, sync_dist=True)  # fmt: skip
+        detached = {k: v.detach() for k, v in outputs.items()}
+        anchor = self.net.pose_decoding(batch["depth"], batch["intrinsics"])
+        detections = decode_batch(detached, self.model_config.rotation,
+                                  anchor=anchor, **self.hparams["decode"])  # fmt: skip
+        self._diagnostics[split].update(detached, batch, detections, anchor)
         metric = self._pose_metric(split)
         if metric is not None:
-            detached = {k: v.detach() for k, v in outputs.items()}
-            detections = decode_batch(detached, self.model_config.rotation,
-                                      **self.hparams["decode"])  # fmt: skip
             gt = gt_frames_from_batch(batch)
             metric.update(predictions_from_detections(detections, [g.frame_id for g in gt]), gt)
 
@@ -295,6 +311,11 @@ class SceneGraspModule(pl.LightningModule):
         return self.val_pose if split == "val" else self.test_pose
 
     def _log_pose(self, split: str) -> None:
+        diagnostics = self._diagnostics[split]
+        if diagnostics.update_called:
+            values = diagnostics.compute()
+            self.log_dict({f"{split}/{k}": v for k, v in values.items()}, sync_dist=False)
+            diagnostics.reset()
         metric = self._pose_metric(split)
         if metric is None or not metric.update_called:
             return
@@ -303,6 +324,22 @@ class SceneGraspModule(pl.LightningModule):
         values.pop("num_missing_frames", None)
         self.log_dict({f"{split}/{k}": v for k, v in values.items()}, sync_dist=False)
         metric.reset()
+
+    def on_fit_start(self) -> None:
+        if not self.net.uses_scale_prior or self.net.scale_prior_fitted:
+            return  # absolute scales, or resumed / initialised from a checkpoint
+        datamodule = getattr(self.trainer, "datamodule", None)
+        dataset = getattr(datamodule, "datasets", {}).get("train")
+        if dataset is None or not hasattr(dataset, "instance_scales"):
+            raise RuntimeError(
+                "the class_prior scale encoding is fitted on the SceneDataModule's training "
+                "split, and this fit has none: train with it, or set "
+                "scene_net.config.scale_encoding=apparent"
+            )
+        classes, scales = dataset.instance_scales()
+        self.net.fit_scale_prior(torch.from_numpy(classes), torch.from_numpy(scales))
+        log.info("scale prior per class (m, median of %d training objects): %s", len(scales),
+                 [round(float(v), 3) for v in self.net.scale_prior])  # fmt: skip
 
     def on_validation_epoch_end(self) -> None:
         self._log_pose("val")
@@ -387,11 +424,16 @@ def net_config_differences(
 
 def _checkpoint_net_config(ckpt: Mapping[str, Any], source: str) -> dict[str, Any]:
     entry = ckpt.get(CHECKPOINT_KEY)
+    config: Mapping[str, Any] | None = None
     if isinstance(entry, Mapping) and isinstance(entry.get("model_config"), Mapping):
-        return dict(entry["model_config"])
+        config = entry["model_config"]
     hparams = ckpt.get("hyper_parameters")
-    if isinstance(hparams, Mapping) and isinstance(hparams.get("net_config"), Mapping):
-        return dict(hparams["net_config"])
+    if config is None and isinstance(hparams, Mapping):
+        if isinstance(hparams.get("net_config"), Mapping):
+            config = hparams["net_config"]
+    if config is not None:
+        # checkpoints from before pose_encoding existed hold the paper's absolute fields
+        return {"pose_encoding": "absolute", **dict(config)}
     raise CheckpointError(
         f"{source} has no network config (no 'scenegrasp' entry or hyper-parameter net_config): "
         "not a stage-2 checkpoint written by scenegrasp training (scenegrasp train scenegrasp)"

@@ -11,6 +11,14 @@ decode all K objects of a frame in one batch::
     out = ae.decode(embedding, scale)         # (K, 128), (K,) metres -> ShapeGraspOutput
     out.points, out.grasp_prob, out.width     # (K, N, 3), (K, N), (K, N) metres
 
+With ``grasp_prior="category_scale"`` the network adds the category x scale prior of the training
+labels (:class:`~scenegrasp.models.components.grasp_prior_table.CategoryScalePriorTable`, buffers
+in the state dict, filled by :meth:`ShapeGraspAE.set_grasp_prior`; the training module does it
+when fitting starts) to every point's grasp logit, and ``decode`` / ``forward`` need the objects'
+NOCS class ids::
+
+    out = ae.decode(embedding, scale, category=category)   # category: (K,) int64, 0..6
+
 Inputs are checked (``ValueError`` naming the tensor) for shape, NaN/inf and non-positive
 scales; ``check_inputs=False`` keeps only the shape checks, which never read a tensor's values
 (the value checks are a device sync on a GPU). The model is device and dtype agnostic: move it
@@ -22,8 +30,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import torch
 from torch import Tensor, nn
 
+from scenegrasp.metrics.grasp_prior import CategoryScalePrior
+from scenegrasp.models.components.grasp_prior_table import (
+    GRASP_PRIORS,
+    N_PRIOR_CATEGORIES,
+    CategoryScalePriorTable,
+)
 from scenegrasp.models.components.pointnet import PointNetEncoder, check_points
 from scenegrasp.models.components.pointwise_decoder import PointwiseShapeGraspDecoder
 from scenegrasp.models.components.shape_grasp_decoder import (
@@ -33,7 +48,14 @@ from scenegrasp.models.components.shape_grasp_decoder import (
     gram_schmidt,
 )
 
-__all__ = ["DECODERS", "ShapeGraspAE", "ShapeGraspAEConfig", "ShapeGraspOutput", "gram_schmidt"]
+__all__ = [
+    "DECODERS",
+    "GRASP_PRIORS",
+    "ShapeGraspAE",
+    "ShapeGraspAEConfig",
+    "ShapeGraspOutput",
+    "gram_schmidt",
+]
 
 #: ``mlp``: the paper's fully connected decoder; ``pointwise``: one MLP shared by all points.
 DECODERS = ("mlp", "pointwise")
@@ -56,6 +78,10 @@ class ShapeGraspAEConfig:
         pointwise_width: hidden width of the ``pointwise`` decoder.
         grasp_offset: the ``pointwise`` decoder adds a per-object grasp logit, shared by all
             of the object's points, predicted from the embedding and the scale.
+        grasp_prior: ``"none"`` or ``"category_scale"``: add the category x scale prior logit
+            of the training labels to every grasp logit (either decoder; the network learns the
+            residual). ``decode`` / ``forward`` then need ``category``.
+        grasp_prior_bins: scale bins per category of that prior.
         n_width_bins: equal width bins over [0, max_width].
         max_width: the gripper's maximum opening (m), Panda 0.08.
         use_scale: ``False`` is the ablation whose decoder sees the embedding alone.
@@ -75,6 +101,8 @@ class ShapeGraspAEConfig:
     decoder_widths: tuple[int, ...] = (512, 1024)
     pointwise_width: int = 128
     grasp_offset: bool = True
+    grasp_prior: str = "none"
+    grasp_prior_bins: int = 4
     n_width_bins: int = 10
     max_width: float = 0.08
     use_scale: bool = True
@@ -90,7 +118,10 @@ class ShapeGraspAEConfig:
             object.__setattr__(self, name, value)
         if self.decoder not in DECODERS:
             raise ValueError(f"decoder must be one of {DECODERS}, got {self.decoder!r}")
-        for name in ("n_points", "embedding_dim", "n_width_bins", "pointwise_width"):
+        if self.grasp_prior not in GRASP_PRIORS:
+            raise ValueError(f"grasp_prior must be one of {GRASP_PRIORS}, got {self.grasp_prior!r}")
+        for name in ("n_points", "embedding_dim", "n_width_bins", "pointwise_width",
+                     "grasp_prior_bins"):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -133,22 +164,82 @@ class ShapeGraspAE(nn.Module):
             )
         else:
             self.decoder = ShapeGraspDecoder(widths=config.decoder_widths, **common)
+        #: the category x scale prior table (``grasp_prior="category_scale"``), else None
+        self.prior_table: CategoryScalePriorTable | None = None
+        if config.grasp_prior == "category_scale":
+            self.prior_table = CategoryScalePriorTable(config.grasp_prior_bins)
+
+    def set_grasp_prior(self, prior: CategoryScalePrior) -> None:
+        """Fill the prior table from a :class:`CategoryScalePrior` fitted on the training labels
+        with ``n_bins = config.grasp_prior_bins``."""
+        if self.prior_table is None:
+            raise ValueError(
+                "this model has no grasp prior (model_config.grasp_prior=none); build it with "
+                "grasp_prior=category_scale"
+            )
+        self.prior_table.load_prior(prior)
 
     def encode(self, points: Tensor) -> Tensor:
         """(B, N_in, 3) canonical points, any N_in >= 1 -> (B, E) embedding."""
         return self.encoder(points)
 
-    def decode(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
+    def decode(
+        self, embedding: Tensor, scale: Tensor, category: Tensor | None = None
+    ) -> ShapeGraspOutput:
         """(B, E) embeddings and (B,) metric scales (m) -> B decoded objects of N points.
+
+        ``category``: (B,) int64 NOCS class ids (0 = distractor, 1-6), required when the model
+        has a grasp prior (``config.grasp_prior="category_scale"``), whose logit is then added to
+        every point's grasp logit; checked and ignored without one.
 
         Objects are decoded independently: a batch of K gives the same as K single decodes.
         """
-        return self.decoder(embedding, scale)
+        self._check_category(category, scale)
+        out = self.decoder(embedding, scale)
+        if self.prior_table is not None:
+            assert category is not None  # _check_category
+            prior = self.prior_table(category, scale).to(out.grasp_logit)
+            out.grasp_logit = out.grasp_logit + prior.unsqueeze(-1)
+        return out
 
-    def forward(self, points: Tensor, scale: Tensor) -> ShapeGraspOutput:
+    def _check_category(self, category: Tensor | None, scale: Tensor) -> None:
+        if category is None:
+            if self.prior_table is not None:
+                raise ValueError(
+                    "this model adds the category x scale grasp prior "
+                    "(model_config.grasp_prior=category_scale): pass category=(B,) int64 NOCS "
+                    "class ids to decode/forward"
+                )
+            return
+        if not isinstance(category, Tensor):
+            raise ValueError(f"category must be a torch.Tensor, got {type(category).__name__}")
+        if isinstance(scale, Tensor) and category.shape != scale.shape:
+            raise ValueError(
+                f"category must have shape (B,) = {tuple(scale.shape)}, one NOCS class id per "
+                f"object, got {tuple(category.shape)}"
+            )
+        if category.dtype not in (torch.int64, torch.int32):
+            raise ValueError(f"category must be an int64 tensor of NOCS ids, got {category.dtype}")
+        if self.prior_table is not None and self.config.check_inputs:
+            if not self.prior_table.is_fitted():
+                raise ValueError(
+                    "the grasp prior table is not fitted: call model.set_grasp_prior("
+                    "CategoryScalePrior.fit(train_labels, n_bins)) or load a trained checkpoint"
+                )
+            ok = (category >= 0) & (category < N_PRIOR_CATEGORIES)
+            if not bool(ok.all()):
+                bad = category[~ok][:5].tolist()
+                raise ValueError(
+                    f"category must hold NOCS ids 0..{N_PRIOR_CATEGORIES - 1}, got {bad}"
+                )
+
+    def forward(
+        self, points: Tensor, scale: Tensor, category: Tensor | None = None
+    ) -> ShapeGraspOutput:
         """Encode (B, N_in, 3) canonical points and decode them at (B,) metric scales.
 
-        The returned output also holds the ``embedding`` (B, E).
+        ``category``: (B,) int64 NOCS ids, as in :meth:`decode`. The returned output also holds
+        the ``embedding`` (B, E).
         """
         check_points(points, "points", values=False)
         if not isinstance(scale, Tensor) or scale.shape != points.shape[:1]:
@@ -157,7 +248,8 @@ class ShapeGraspAE(nn.Module):
                 f"scale must have shape (B,) = ({points.shape[0]},), one metric scale per point "
                 f"cloud, got {got}"
             )
+        self._check_category(category, scale)  # before the encoder's work
         embedding = self.encode(points)
-        out = self.decode(embedding, scale)
+        out = self.decode(embedding, scale, category)
         out.embedding = embedding
         return out

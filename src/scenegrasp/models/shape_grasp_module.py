@@ -233,13 +233,17 @@ class ShapeGraspModule(pl.LightningModule):
         self.run_config: dict[str, Any] | None = None
 
     # ---------------------------------------------------------------------------------------
-    def forward(self, points: Tensor, scale: Tensor) -> ShapeGraspOutput:
-        """(B, N_in, 3) canonical points, (B,) metric scales (m) -> :class:`ShapeGraspOutput`."""
-        return self.model(points, scale)
+    def forward(
+        self, points: Tensor, scale: Tensor, category: Tensor | None = None
+    ) -> ShapeGraspOutput:
+        """(B, N_in, 3) canonical points, (B,) metric scales (m) and, for a model with a grasp
+        prior, (B,) int64 NOCS ids -> :class:`ShapeGraspOutput`."""
+        return self.model(points, scale, category)
 
     def _loss(self, batch: Mapping[str, Any]) -> tuple[ShapeGraspOutput, dict[str, Tensor]]:
         """The decoded batch and the loss terms (``"loss"`` keeps its graph, the rest detached)."""
-        output = self.model(batch["points"], batch["scale"])
+        category = batch.get("category") if self.model.prior_table is not None else None
+        output = self.model(batch["points"], batch["scale"], category)
         result = shape_grasp_loss(output, batch, self.loss_config)
         terms = result.log_dict()
         terms["loss"] = result.loss
@@ -286,15 +290,24 @@ class ShapeGraspModule(pl.LightningModule):
             self._prior_metrics(split).update(as_prior, batch)
 
     def _fit_grasp_prior(self) -> None:
-        """The category x scale prior of the datamodule's training labels, once."""
-        if self.grasp_prior is not None:
+        """The category x scale prior of the datamodule's training labels, once; also the
+        model's prior table (``grasp_prior=category_scale``) unless it is already filled (a
+        loaded or resumed checkpoint carries it)."""
+        table = self.model.prior_table
+        need_table = table is not None and not table.is_fitted()
+        if self.grasp_prior is not None and not need_table:
             return
         datamodule = getattr(self._trainer, "datamodule", None) if self._trainer else None
         make = getattr(datamodule, "_dataset", None)
         train = make("train") if callable(make) else None
         if train is None or not hasattr(train, "label_summaries"):
             return
-        self.grasp_prior = CategoryScalePrior.fit(train.label_summaries())
+        labels = list(train.label_summaries())
+        if self.grasp_prior is None:
+            self.grasp_prior = CategoryScalePrior.fit(labels)
+        if need_table:
+            bins = self.model_config.grasp_prior_bins
+            self.model.set_grasp_prior(CategoryScalePrior.fit(labels, n_bins=bins))
 
     def on_fit_start(self) -> None:
         self._fit_grasp_prior()

@@ -523,6 +523,7 @@ def _scale_figure(module: Any, datamodule: Any, path: Path, fig_cfg: Any, tested
             path,
             n_grasps=int(fig_cfg.get("n_grasps", 5)),
             title=f"{name}: decoded at {len(scales)} scales",
+            category=int(batch["category"][0]),
         )
         log.info("wrote %s", path)
     except Exception as exc:  # a figure must not fail a finished training run

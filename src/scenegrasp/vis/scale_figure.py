@@ -53,8 +53,12 @@ def _network(model: Any) -> Any:
     raise TypeError(f"expected a ShapeGraspAE (encode/decode), got {type(model).__name__}")
 
 
-def decode_at_scales(model: Any, points: np.ndarray | Tensor, scales: Sequence[float]) -> Any:
+def decode_at_scales(
+    model: Any, points: np.ndarray | Tensor, scales: Sequence[float], category: int | None = None
+) -> Any:
     """Encode ``points`` (N, 3, canonical) once and decode at each of the S ``scales`` (m).
+
+    ``category``: the object's NOCS class id, needed by a model with a grasp prior.
 
     Returns:
         the decoder's :class:`~scenegrasp.models.shape_grasp_ae.ShapeGraspOutput` with batch S,
@@ -77,7 +81,10 @@ def decode_at_scales(model: Any, points: np.ndarray | Tensor, scales: Sequence[f
         with torch.no_grad():
             embedding = net.encode(pts.to(device, dtype)[None])  # (1, E)
             scale_t = torch.as_tensor(s, device=device, dtype=dtype)
-            out = net.decode(embedding.expand(len(s), -1), scale_t)
+            cat_t = None
+            if category is not None:
+                cat_t = torch.full((len(s),), int(category), dtype=torch.int64, device=device)
+            out = net.decode(embedding.expand(len(s), -1), scale_t, category=cat_t)
     finally:
         net.train(was_training)
     return out.detach().to("cpu")
@@ -127,6 +134,7 @@ def write_scale_figure(
     point_size: float = 3.0,
     min_grasp_spacing: float = 0.2,
     gripper: PandaGripper | None = None,
+    category: int | None = None,
 ) -> Path:
     """Decode one object at several scales and draw it as the paper's Fig. 4; see the module doc.
 
@@ -140,6 +148,7 @@ def write_scale_figure(
         title: heading (default: "decoded at S scales").
         panel_size: panel side in pixels; the PNG is :func:`scale_figure_size` large.
         min_grasp_spacing: spacing of the drawn grasps, in canonical units (x scale in metres).
+        category: the object's NOCS class id (needed by a model with a grasp prior).
     Returns:
         the written path.
     """
@@ -153,7 +162,7 @@ def write_scale_figure(
         raise ValueError(f"panel_size must be at least 64 px, got {panel_size}")
     gripper = gripper or PandaGripper()
     scales = [float(s) for s in scales]
-    out = decode_at_scales(model, points, scales)
+    out = decode_at_scales(model, points, scales, category)
     pred = out.points.numpy().astype(np.float64)  # (S, N, 3) canonical
     prob = out.grasp_prob.numpy()
     approach = out.approach.numpy().astype(np.float64)
@@ -250,4 +259,5 @@ def run_figure_scales(cfg: Any) -> Path:
     out = Path(str(cfg.get("out") or Path(str(cfg.paths.output_dir)) / "scale_figure.png"))
     return write_scale_figure(model, labels.points[pick], scales, out,
                               n_grasps=int(cfg.n_grasps), threshold=float(cfg.threshold),
-                              title=f"{item.instance_id}: decoded at {len(scales)} scales")  # fmt: skip
+                              title=f"{item.instance_id}: decoded at {len(scales)} scales",
+                              category=category.nocs_id)  # fmt: skip

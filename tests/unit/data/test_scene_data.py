@@ -64,7 +64,7 @@ EMBEDDINGS = {f"model_{k}": np.full(E, float(k), dtype=np.float32) for k in (1, 
 TARGET = SceneTargetConfig(embedding_dim=E, max_instances=M)
 TARGET_KEYS = (
     "heatmap", "segmentation", "depth_target", "embedding", "pose", "field_mask",
-    "embedding_mask", "field_heatmap", "instance_map",
+    "embedding_mask", "field_heatmap", "instance_map", "nocs", "nocs_mask",
 )  # fmt: skip
 GT_KEYS = (
     "gt_inst_id", "gt_class_id", "gt_rotation", "gt_rotation_raw", "gt_translation", "gt_scale",
@@ -107,6 +107,8 @@ def test_item_tensors_have_the_documented_shapes_and_dtypes():
         "embedding_mask": ((h // 8, w // 8), torch.bool),
         "field_heatmap": ((1, h // 8, w // 8), torch.float32),
         "instance_map": ((h // 8, w // 8), torch.int64),
+        "nocs": ((3, h, w), torch.float32),
+        "nocs_mask": ((h, w), torch.bool),
         "gt_inst_id": ((M,), torch.int64),
         "gt_class_id": ((M,), torch.int64),
         "gt_rotation": ((M, 3, 3), torch.float32),

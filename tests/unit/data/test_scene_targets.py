@@ -489,3 +489,40 @@ def test_depth_target_prefers_the_clean_depth():
 def test_bad_config_values_are_rejected(bad):
     with pytest.raises(ValueError, match=f"target.{next(iter(bad))}"):
         SceneTargetConfig(**bad)
+
+
+# --------------------------------------------------------------------------------------------
+# NOCS-map targets
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("class_id", "spin"), [(CAMERA, 0.0), (BOTTLE, 1.3)])
+def test_nocs_targets_describe_the_same_points_as_the_pose_target(class_id, spin):
+    """t + R_target s p' is the camera point t + R_raw s p, for every pixel: the map is rotated
+    exactly like a symmetric object's pose target (and left alone for the others)."""
+    shape = (48, 64)
+    R = Rotation.from_rotvec([0.4, -0.3, 0.2]).as_matrix() @ _ry(spin)
+    inst = _inst(1, class_id, rotation=R)
+    frame = _frame(shape, [(inst, _rect(shape, 8, 40, 16, 48))])
+    rng = np.random.default_rng(1)
+    frame.coord = np.full((*shape, 3), np.nan, dtype=np.float32)
+    frame.coord[8:40, 16:48] = rng.uniform(-0.4, 0.4, (32, 32, 3))
+    frame.coord[10, 20] = np.nan  # a pixel without a coordinate is left out
+    targets = make_scene_targets(frame, None, _config())
+    assert targets.nocs is not None and targets.nocs_mask is not None
+    assert targets.nocs_mask.sum() == 32 * 32 - 1 and not targets.nocs_mask[10, 20]
+    rows, cols = np.nonzero(targets.nocs_mask)
+    raw = frame.coord[rows, cols].astype(np.float64) @ R.T
+    fitted = targets.nocs[:, rows, cols].T.astype(np.float64) @ targets.instances.rotation[0].T
+    np.testing.assert_allclose(fitted, raw, atol=1e-5)
+    if spin == 0.0:
+        np.testing.assert_allclose(
+            targets.nocs[:, rows, cols].T, frame.coord[rows, cols], atol=1e-6
+        )
+
+
+def test_a_frame_without_a_nocs_map_has_an_empty_nocs_mask():
+    shape = (48, 64)
+    frame = _frame(shape, [(_inst(1, CAMERA), _rect(shape, 8, 40, 16, 48))])
+    targets = make_scene_targets(frame, None, _config())
+    assert targets.nocs_mask is not None and not targets.nocs_mask.any()

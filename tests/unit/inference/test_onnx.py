@@ -99,6 +99,7 @@ def test_onnx_predictor_matches_torch(exported):
     rgb, depth, K = synthetic_frame(H, W)
     results = []
     for p in (torch_predictor, onnx_predictor):
+        p.centre_nms = 0.0  # planted peaks are no objects: the 3D merge would join neighbours
         p.net = PlantedPeaks(p.net, 3, spacing=20)
         results.append(p.predict(rgb, depth, K))
         p.net = p.net.net
@@ -195,6 +196,7 @@ def test_export_command_needs_a_checkpoint(tmp_path):
 
 def test_planted_peaks_give_exactly_k_objects():
     p = _torch_predictor()
+    p.centre_nms = 0.0  # planted peaks are no objects: the 3D merge would join neighbours
     rgb, depth, K = synthetic_frame(H, W)
     for k in (1, 4):
         p.net = PlantedPeaks(p.net if k == 1 else p.net.net, k, spacing=20)

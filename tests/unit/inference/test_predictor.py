@@ -258,3 +258,15 @@ def test_predict_a_whole_split_then_evaluate_it(checkpoints, tmp_path):
                  "shape.n_gt_points=128"], output_dir=tmp_path / "eval"))  # fmt: skip
     assert result["missing_frames"] == [] and result["frames"] == summary["frames"]
     assert 0.0 <= result["pose"]["iou25"] <= 100.0  # an untrained network: any honest number
+
+
+def test_canonical_box_size_keeps_proportions_at_unit_diagonal():
+    from scenegrasp.inference.predictor import canonical_box_size
+
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1, 1, (500, 3)) * np.array([0.3, 0.2, 0.1])
+    size = canonical_box_size(points)
+    assert np.linalg.norm(size) == pytest.approx(1.0)
+    np.testing.assert_allclose(size / size[2], [3.0, 2.0, 1.0], rtol=0.05)
+    np.testing.assert_allclose(canonical_box_size(np.zeros((0, 3))), np.full(3, 3**-0.5))
+    assert (canonical_box_size(np.zeros((4, 3))) > 0).all()  # a degenerate shape stays valid

@@ -13,6 +13,7 @@ from scenegrasp.losses.scene import (
     SceneLossConfig,
     depth_loss,
     encode_pose_target,
+    heatmap_focal_loss,
     heatmap_loss,
     masked_l1,
     scene_loss,
@@ -192,3 +193,40 @@ def test_pose_target_in_6d_representation(gen):
 def test_config_rejects_negative_weights():
     with pytest.raises(ValueError, match="pose_weight"):
         SceneLossConfig(pose_weight=-1)
+
+
+def _slow_focal(logits: torch.Tensor, target: torch.Tensor) -> float:
+    total, positives = 0.0, 0
+    for x, t in zip(logits.flatten().tolist(), target.flatten().tolist(), strict=True):
+        p = 1.0 / (1.0 + math.exp(-x))
+        if t >= 1.0:
+            total -= (1 - p) ** 2 * math.log(p)
+            positives += 1
+        else:
+            total -= (1 - t) ** 4 * p**2 * math.log(1 - p)
+    return total / max(positives, 1)
+
+
+def test_focal_heatmap_loss_matches_a_slow_loop(gen):
+    logits = torch.randn(B, 1, H, W, generator=gen, dtype=torch.float64)
+    target = torch.rand(B, 1, H, W, generator=gen, dtype=torch.float64) * 0.9
+    target[0, 0, 3, 5] = target[1, 0, 10, 2] = 1.0
+    got = heatmap_focal_loss(logits, target).item()
+    assert got == pytest.approx(_slow_focal(logits, target), rel=1e-9)
+    # no positive: divided by 1, not 0; a perfect heatmap costs ~0
+    assert math.isfinite(heatmap_focal_loss(logits, target * 0.5).item())
+    perfect = torch.where(
+        target >= 1, torch.full_like(target, 30.0), torch.full_like(target, -30.0)
+    )
+    assert heatmap_focal_loss(perfect, target).item() < 1e-10
+
+
+def test_focal_is_selected_by_the_config_and_reads_the_logits(gen):
+    batch, out = _batch(gen), _outputs(gen)
+    batch["heatmap"][0, 0, 1, 1] = 1.0
+    cfg = SceneLossConfig(heatmap_loss="focal", heatmap_weight=2.0)
+    terms = scene_loss(out, batch, cfg)
+    expected = 2.0 * heatmap_focal_loss(out["heatmap_logits"], batch["heatmap"])
+    assert terms["loss_heatmap"].item() == pytest.approx(expected.item(), rel=1e-6)
+    with pytest.raises(ValueError, match="heatmap_loss"):
+        SceneLossConfig(heatmap_loss="l2")

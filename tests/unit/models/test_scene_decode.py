@@ -432,3 +432,22 @@ def test_window_max_equals_max_pool(d, shape):
         got = _window_max(x, d)
         assert torch.equal(torch.isnan(got), torch.isnan(want))
         assert torch.equal(torch.nan_to_num(got, nan=-5.0), torch.nan_to_num(want, nan=-5.0))
+
+
+def test_centre_suppression_drops_lower_duplicates_of_one_object_only():
+    from scenegrasp.models.scene_net.decode import Detections, centre_suppression
+
+    t = torch.tensor([[0.0, 0.0, 0.8], [0.02, 0.0, 0.8], [0.3, 0.0, 0.8], [0.01, 0.0, 0.8]])
+    det = Detections(
+        class_id=torch.tensor([1, 1, 1, 2]),
+        score=torch.tensor([0.6, 0.9, 0.7, 0.5]),
+        embedding=torch.zeros(4, 3),
+        rotation=torch.eye(3).expand(4, 3, 3),
+        translation=t,
+        scale=torch.tensor([0.2, 0.2, 0.2, 0.2]),
+        peaks=torch.zeros(4, 2, dtype=torch.long),
+    )
+    # 0 is 2 cm from the better-scoring 1 (< 0.5 x 0.2 m): dropped; 2 is 30 cm away and 3 is
+    # another class: kept
+    assert centre_suppression(det, 0.5).tolist() == [False, True, True, True]
+    assert centre_suppression(det, 0.05).tolist() == [True, True, True, True]

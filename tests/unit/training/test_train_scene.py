@@ -84,11 +84,13 @@ def test_run_writes_checkpoints_metrics_and_logs(trained):
 
 
 def test_loss_falls_when_overfitting_one_batch(scene_root, tmp_path):
+    # 40 steps: the heatmap starts at its 0.1 prior, so the first loss is already lower than
+    # from a 0.5 start and halving it takes longer than the 20 steps it once took
     run_dir = tmp_path / "overfit"
     train_scenegrasp(_cfg(run_dir, scene_root, "+trainer.overfit_batches=1",
-                          "trainer.max_epochs=20", "test=false"))  # fmt: skip
+                          "trainer.max_epochs=40", "test=false"))  # fmt: skip
     losses = [v for _, v in _train_losses(run_dir)]
-    assert len(losses) == 20
+    assert len(losses) == 40
     assert losses[-1] < 0.5 * losses[0], losses
 
 
@@ -181,3 +183,25 @@ def test_warmup_polynomial_schedule():
         sched.step()
     assert lrs[:3] == pytest.approx([0.0, 0.5, 1.0])
     assert lrs[3] == pytest.approx((1 - 1 / 8) ** 0.9) and lrs[-1] == pytest.approx((1 / 8) ** 0.9)
+
+
+@pytest.mark.slow
+def test_stage2_memorises_a_few_frames(scene_root, tmp_path):
+    """Catches "does not learn": trained and validated on the same 4 tiny frames, the decoded
+    peaks find every object with rotation < 5 deg and translation < 3 cm (median)."""
+    run_dir = tmp_path / "memorise"
+    summary = train_scenegrasp(_cfg(
+        run_dir, scene_root, "data.val_split=train", "trainer.max_epochs=150", "test=false",
+        "trainer.check_val_every_n_epoch=150", "loss.heatmap_loss=focal", "loss.heatmap_weight=1.0",
+        "loss.pose_weight=1.0", "model.optimizer.lr=3e-3", "model.decode.threshold=0.3",
+    ))  # fmt: skip
+    assert summary["global_step"] == 150 * STEPS_PER_EPOCH
+    last = [r for r in _rows(run_dir) if r.get("val/det_recall")][-1]
+    values = {k: float(last[f"val/{k}"]) for k in ("det_recall", "peak_t_x_cm", "peak_t_y_cm",
+              "peak_t_z_cm", "peak_rot_sym_deg", "peak_rot_nonsym_deg")}  # fmt: skip
+    assert values["det_recall"] == 1.0, values
+    translation = (values["peak_t_x_cm"] ** 2 + values["peak_t_y_cm"] ** 2
+                   + values["peak_t_z_cm"] ** 2) ** 0.5  # fmt: skip
+    assert translation < 3.0, values
+    rotations = [v for k, v in values.items() if "rot" in k and v == v]  # NaN: no such object
+    assert rotations and max(rotations) < 5.0, values

@@ -8,6 +8,7 @@ translation (3, m, camera frame) | scale (1, m, bbox diagonal)], with the pose c
 
     dets = decode_batch(out, "9d")        # list of Detections, one per image
     objs = decode_scene(out, ae, "9d")    # the whole pipeline: list[list[ObjectPrediction]]
+    dets = decode_batch(out, "9d", anchor=anchor_for("anchored", depth, K))  # anchored pose maps
 
 1. :func:`find_peaks`: local maxima of the heatmap (min distance 10 px, threshold 0.5).
 2. :func:`read_objects`: embedding and pose at the peak's stride-8 cell, the class from the
@@ -40,8 +41,14 @@ Decisions:
   shape decoder refuses it: clamping to a small positive scale would invent a tiny object), and
   any non-finite value in the embedding or the pose vector. ``score`` is the heatmap value at the
   peak.
-* **Units.** The pose and embedding maps are read as they are (metres, raw embeddings), as the
-  stage-2 targets store them (not the public code's x100).
+* **Pose channels.** An ``"anchored"`` network's pose channels are offsets from their cell, its
+  observed depth and its viewing ray; :func:`pose_from_channels` decodes them with the
+  network's input depth and intrinsics (``anchor``, a
+  :class:`~scenegrasp.models.scene_net.pose_anchor.PoseAnchor`; build it with
+  :func:`~scenegrasp.models.scene_net.pose_anchor.decode_anchor`). ``anchor=None``: the
+  paper's absolute channels, read as they are (metres, raw embeddings, not the public code's
+  x100). A network with a NOCS head gets its rotation (or its whole pose) from the fit of
+  :mod:`~scenegrasp.models.scene_net.nocs_fit` where that fit succeeds.
 * **Grasps** (:func:`to_camera`): the decoder's contact point in metres is ``s p`` (canonical
   ``p``), in the camera frame ``c = t + R s p``; approach and baseline are directions, rotated by
   ``R`` only; the width is metric (the decoder conditions on the metric scale). The pose is
@@ -63,7 +70,14 @@ from torch.nn import functional as F
 
 from scenegrasp.geometry.grasp_torch import grasp_pose
 from scenegrasp.gripper import PandaGripper
-from scenegrasp.models.scene_net.heads import split_pose
+from scenegrasp.models.scene_net.heads import PoseParts, split_pose
+from scenegrasp.models.scene_net.nocs_fit import fit_detections
+from scenegrasp.models.scene_net.pose_anchor import (
+    PoseAnchor,
+    anchor_depth,
+    decode_anchored,
+    scale_reference,
+)
 from scenegrasp.models.scene_net.rotation import rotation_channels
 from scenegrasp.models.shape_grasp_ae import ShapeGraspOutput
 
@@ -71,9 +85,11 @@ __all__ = [
     "Detections",
     "ObjectPrediction",
     "ShapeDecoder",
+    "centre_suppression",
     "decode_batch",
     "decode_scene",
     "find_peaks",
+    "pose_from_channels",
     "read_objects",
     "to_camera",
     "window_class",
@@ -84,8 +100,11 @@ class ShapeDecoder(Protocol):
     """What :func:`decode_scene` needs of the stage-1 model: the torch
     :class:`~scenegrasp.models.shape_grasp_ae.ShapeGraspAE` or its onnxruntime session."""
 
-    def decode(self, embedding: Tensor, scale: Tensor) -> ShapeGraspOutput:
-        """(K, E) embeddings, (K,) metric scales -> K decoded objects."""
+    def decode(
+        self, embedding: Tensor, scale: Tensor, category: Tensor | None = None
+    ) -> ShapeGraspOutput:
+        """(K, E) embeddings, (K,) metric scales, (K,) NOCS class ids (for a decoder with a
+        category x scale grasp prior; ignored otherwise) -> K decoded objects."""
         ...
 
 
@@ -251,6 +270,8 @@ def read_objects(
     stride: int = CELL_STRIDE,
     class_window: int = 2,
     onnx_safe: bool = False,
+    anchor: PoseAnchor | None = None,
+    centre_nms: float = 0.0,
 ) -> Detections:
     """Read the objects at ``peaks`` (K, 2) (v, u) of image ``image_index`` of the batch.
 
@@ -261,6 +282,12 @@ def read_objects(
         stride: pixels per cell of the embedding and pose maps.
         class_window: half size r of the (2r+1)^2 window whose mean logits give the class.
         onnx_safe: rotations without SVD (see :mod:`scenegrasp.models.scene_net.rotation`).
+        anchor: the batch's input depth and intrinsics, for a network whose pose channels are
+            ``"anchored"`` (:mod:`~scenegrasp.models.scene_net.pose_anchor`); ``None``: they
+            are absolute.
+        centre_nms: drop a detection whose centre lies within ``centre_nms`` x the larger of
+            the two scales of a higher-scoring detection of the same class
+            (:func:`centre_suppression`); 0: off.
 
     Returns:
         The detections, in the order of ``peaks``, without those dropped (class 0, scale <= 0,
@@ -284,7 +311,15 @@ def read_objects(
     finite = torch.isfinite(embedding).all(dim=1) & torch.isfinite(pose).all(dim=1)
     # The SVD raises on non-finite input: zero those rows (they are dropped below) first.
     pose = torch.where(finite[:, None], pose, torch.zeros_like(pose))
-    rotation, translation, scale = split_pose(pose, representation, onnx_safe=onnx_safe)
+    batch = torch.full_like(cell_v, image_index)
+    rotation, translation, scale = pose_from_channels(
+        pose, batch, cell_v, cell_u, representation, anchor, stride, onnx_safe, class_id
+    )
+    finite &= torch.isfinite(translation).all(dim=1) & torch.isfinite(scale)
+    if anchor is not None and anchor.nocs_pose is not None and len(pose) > 0:
+        rotation, translation, scale = _nocs_refined(
+            outputs, image_index, anchor, class_id, peaks, rotation, translation, scale
+        )
     detections = Detections(
         class_id=class_id,
         score=heatmap[v, u],
@@ -294,7 +329,80 @@ def read_objects(
         scale=scale,
         peaks=peaks,
     )
-    return detections.select((class_id != 0) & (scale > 0) & finite)
+    detections = detections.select((class_id != 0) & (scale > 0) & finite)
+    if centre_nms > 0 and len(detections) > 1:
+        detections = detections.select(centre_suppression(detections, centre_nms))
+    return detections
+
+
+def centre_suppression(detections: Detections, factor: float) -> Tensor:
+    """(K,) bool: the detections no higher-scoring detection of the same class overlaps.
+
+    Two detections overlap when their centres are closer than ``factor`` x the larger of their
+    scales. With anchored pose channels every cell of an object points at its centre, so two
+    peaks on one object decode to nearly one 3D point. A detection is dropped if ANY
+    higher-scoring one overlaps it, kept or not ("fast NMS", no loop over detections: it may
+    drop a little more than greedy NMS would).
+    """
+    t, s, c = detections.translation, detections.scale, detections.class_id
+    order = torch.argsort(-detections.score, stable=True)
+    rank = torch.empty_like(order)
+    rank[order] = torch.arange(len(order), device=order.device)
+    close = torch.cdist(t, t) < factor * torch.maximum(s[:, None], s[None, :])
+    higher = rank[None, :] < rank[:, None]  # [i, j]: j scores higher than i
+    return ~(close & higher & (c[:, None] == c[None, :])).any(dim=1)
+
+
+def _nocs_refined(
+    outputs: Mapping[str, Tensor],
+    image_index: int,
+    anchor: PoseAnchor,
+    class_id: Tensor,
+    peaks: Tensor,
+    rotation: Tensor,
+    translation: Tensor,
+    scale: Tensor,
+) -> PoseParts:
+    """The detections' pose with the NOCS-map fit where it succeeded (``anchor.nocs_pose``:
+    the rotation only, or rotation, translation and scale)."""
+    if "nocs" not in outputs:
+        raise ValueError("decoding asks for the NOCS fit but the outputs have no 'nocs' map")
+    fit = fit_detections(
+        class_id, peaks, translation, scale.clamp_min(1e-3),
+        outputs["segmentation"][image_index], outputs["nocs"][image_index],
+        anchor.depth[image_index, 0].to(translation.dtype), anchor.intrinsics[image_index],
+    )  # fmt: skip
+    ok = fit.valid & torch.isfinite(fit.rotation).flatten(1).all(1)
+    rotation = torch.where(ok[:, None, None], fit.rotation.to(rotation.dtype), rotation)
+    if anchor.nocs_pose == "all":
+        translation = torch.where(ok[:, None], fit.translation.to(translation.dtype), translation)
+        scale = torch.where(ok, fit.scale.to(scale.dtype), scale)
+    return PoseParts(rotation, translation, scale)
+
+
+def pose_from_channels(
+    pose: Tensor,
+    batch: Tensor,
+    cell_v: Tensor,
+    cell_u: Tensor,
+    representation: str = "9d",
+    anchor: PoseAnchor | None = None,
+    stride: int = CELL_STRIDE,
+    onnx_safe: bool = False,
+    class_id: Tensor | None = None,
+) -> PoseParts:
+    """(N, R + 4) pose channels read at N cells (image ``batch``, row ``cell_v``, column
+    ``cell_u``) -> camera-frame rotation (N, 3, 3), translation (N, 3) m, scale (N,) m.
+
+    ``anchor``: the input depth and intrinsics of an ``"anchored"`` network; ``None``: the
+    channels are absolute. ``class_id`` (N,): the objects' classes (for a scale prior).
+    """
+    if anchor is None or not anchor.anchored:
+        return split_pose(pose, representation, onnx_safe=onnx_safe)
+    z_anchor = anchor_depth(anchor.depth, batch, cell_v, cell_u, stride)
+    k = anchor.intrinsics.to(pose.dtype)[batch]
+    return decode_anchored(pose, cell_v, cell_u, z_anchor, k, stride, representation, onnx_safe,
+                           scale_reference(anchor, class_id))  # fmt: skip
 
 
 def window_class(segmentation: Tensor, v: Tensor, u: Tensor, radius: int) -> Tensor:
@@ -323,8 +431,11 @@ def decode_batch(
     stride: int = CELL_STRIDE,
     class_window: int = 2,
     onnx_safe: bool = False,
+    anchor: PoseAnchor | None = None,
+    centre_nms: float = 0.0,
 ) -> list[Detections]:
-    """The detections of every image of the batch: :func:`find_peaks` + :func:`read_objects`."""
+    """The detections of every image of the batch: :func:`find_peaks` + :func:`read_objects`
+    (``anchor``, ``centre_nms``: see there)."""
     _check_outputs(outputs, representation, stride)
     heatmaps = outputs["heatmap"]
     return [
@@ -336,6 +447,8 @@ def decode_batch(
             stride,
             class_window,
             onnx_safe,
+            anchor,
+            centre_nms,
         )
         for b in range(heatmaps.shape[0])
     ]
@@ -423,6 +536,8 @@ def decode_scene(
     class_window: int = 2,
     onnx_safe: bool = False,
     lap: Callable[[str], None] | None = None,
+    anchor: PoseAnchor | None = None,
+    centre_nms: float = 0.0,
 ) -> list[list[ObjectPrediction]]:
     """Network maps -> the objects of every image, with ONE decoder pass for all of them.
 
@@ -430,16 +545,20 @@ def decode_scene(
     object with that method: the torch AE or its ONNX session) in one batch (under
     ``torch.no_grad`` only if the caller uses it), and split back per image. ``lap(stage)``,
     when given, is called after each stage ("peaks", "decode", "transforms"): a stage timer.
+    ``anchor``, ``centre_nms``: see :func:`read_objects`.
     """
     per_image = decode_batch(
-        outputs, representation, threshold, min_distance, max_peaks, stride, class_window, onnx_safe
-    )
+        outputs, representation, threshold, min_distance, max_peaks, stride, class_window,
+        onnx_safe, anchor, centre_nms,
+    )  # fmt: skip
     everything = Detections.cat(per_image)
     if lap is not None:
         lap("peaks")
     if len(everything) == 0:
         return [[] for _ in per_image]
-    decoded = autoencoder.decode(everything.embedding, everything.scale)
+    decoded = autoencoder.decode(
+        everything.embedding, everything.scale, category=everything.class_id
+    )
     if lap is not None:
         lap("decode")
     objects = to_camera(everything, decoded, gs_threshold)

@@ -49,7 +49,8 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 from scenegrasp.config import dataclass_from_config
 from scenegrasp.models.scene_net.backbone import FPN, DepthStem, ResNetTrunk, RGBStem
 from scenegrasp.models.scene_net.heads import HeadGroup, pose_channels
-from scenegrasp.models.scene_net.rotation import rotation_channels
+from scenegrasp.models.scene_net.pose_anchor import PoseAnchor, check_pose_encoding, decode_anchor
+from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
 
 __all__ = [
     "OUTPUT_KEYS",
@@ -75,6 +76,14 @@ SIZE_DIVISOR = 32
 #: Stride of ``embedding`` and ``pose``.
 CELL_STRIDE = 8
 PRESETS: tuple[str, ...] = ("paper", "fast")
+#: The heatmap's initial per-pixel value (the bias of its logit).
+HEATMAP_PRIOR = 0.1
+#: The scale prior (m) of every class before it is fitted to the training objects.
+DEFAULT_SCALE_PRIOR = 0.25
+#: What an anchored scale channel is relative to (``scale_encoding``).
+SCALE_ENCODINGS: tuple[str, ...] = ("class_prior", "apparent")
+#: What the NOCS-map fit gives a detection (``nocs_pose``).
+NOCS_POSES: tuple[str, ...] = ("rotation", "all")
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -107,6 +116,17 @@ class SceneGraspNetConfig:
         num_classes: semantic classes including background (NOCS: 7).
         embedding_dim: E, the shape-grasp embedding (the stage-1 AE's).
         rotation: ``"9d"`` or ``"6d"`` rotation channels of ``pose``.
+        pose_encoding: what the ``pose`` channels hold: ``"anchored"`` (offsets from the cell,
+            its observed depth and its viewing ray; :mod:`~scenegrasp.models.scene_net.
+            pose_anchor`) or ``"absolute"`` (the paper's camera-frame t and scale in metres).
+        scale_encoding: an anchored network's scale channel: ``"class_prior"`` (log of the
+            scale over the median training scale of the class, the ``scale_prior`` buffer,
+            fitted when training starts) or ``"apparent"`` (over the centre's depth).
+        nocs_head: a dense head of 3 more channels, ``nocs`` (B, 3, H, W): each pixel's
+            canonical coordinates (the NOCS map), from which decoding fits the pose to the
+            observed depth (:mod:`~scenegrasp.models.scene_net.nocs_fit`).
+        nocs_pose: what that fit gives a detection: ``"rotation"`` (t and scale stay the pose
+            head's) or ``"all"`` (rotation, translation and scale).
         depth_scale: depth is divided by this (m) on input, and the depth head's output
             multiplied by it. 0.255: the public code feeds millimetres / 255.
         rgb_mean: per-channel mean subtracted from the [0, 1] RGB input (ImageNet).
@@ -135,6 +155,10 @@ class SceneGraspNetConfig:
     num_classes: int = 7
     embedding_dim: int = 128
     rotation: str = "9d"
+    pose_encoding: str = "anchored"
+    scale_encoding: str = "class_prior"
+    nocs_head: bool = False
+    nocs_pose: str = "rotation"
     depth_scale: float = 0.255
     rgb_mean: tuple[float, ...] = IMAGENET_MEAN
     rgb_std: tuple[float, ...] = IMAGENET_STD
@@ -174,6 +198,14 @@ class SceneGraspNetConfig:
         if self.dense_head_stride not in (4, 8):
             raise ValueError(f"dense_head_stride must be 4 or 8, got {self.dense_head_stride!r}")
         rotation_channels(self.rotation)  # raises for an unknown representation
+        check_pose_encoding(self.pose_encoding)
+        if self.scale_encoding not in SCALE_ENCODINGS:
+            raise ValueError(
+                f"scale_encoding must be one of {SCALE_ENCODINGS}, got {self.scale_encoding!r}"
+            )
+        if self.nocs_pose not in NOCS_POSES:
+            raise ValueError(f"nocs_pose must be one of {NOCS_POSES}, got {self.nocs_pose!r}")
+        object.__setattr__(self, "nocs_head", bool(self.nocs_head))
         if not float(self.depth_scale) > 0:
             raise ValueError(f"depth_scale must be positive metres, got {self.depth_scale!r}")
         object.__setattr__(self, "depth_scale", float(self.depth_scale))
@@ -237,6 +269,8 @@ class SceneGraspNet(nn.Module):
 
     rgb_mean: Tensor
     rgb_std: Tensor
+    scale_prior: Tensor
+    scale_prior_count: Tensor
 
     def __init__(self, config: SceneGraspNetConfig | Mapping[str, Any] | None = None) -> None:
         super().__init__()
@@ -262,7 +296,7 @@ class SceneGraspNet(nn.Module):
             separable=config.separable,
         )
         self.dense_heads = HeadGroup(
-            (1, config.num_classes, 1),
+            (1, config.num_classes, 1, *((3,) if config.nocs_head else ())),
             in_strides=self.fpn.strides,
             conv_channels=config.dense_head_channels,
             common_stride=config.dense_head_stride,
@@ -280,9 +314,48 @@ class SceneGraspNet(nn.Module):
             shared=config.shared_heads,
             separable=config.separable,
         )
+        if self.uses_scale_prior:
+            # per class id, the median training scale (m), and how many objects it was fitted
+            # on (0: not fitted yet, DEFAULT_SCALE_PRIOR everywhere)
+            self.register_buffer(
+                "scale_prior", torch.full((config.num_classes,), DEFAULT_SCALE_PRIOR)
+            )
+            self.register_buffer("scale_prior_count", torch.zeros((), dtype=torch.long))
         self.register_buffer("rgb_mean", torch.tensor(config.rgb_mean).view(1, 3, 1, 1))
         self.register_buffer("rgb_std", torch.tensor(config.rgb_std).view(1, 3, 1, 1))
         self._init_weights()
+
+    @property
+    def uses_scale_prior(self) -> bool:
+        """Whether the scale channel is relative to the ``scale_prior`` buffer."""
+        c = self.config
+        return c.pose_encoding == "anchored" and c.scale_encoding == "class_prior"
+
+    @property
+    def scale_prior_fitted(self) -> bool:
+        """Whether ``scale_prior`` holds training medians (see :meth:`fit_scale_prior`)."""
+        return self.uses_scale_prior and int(self.scale_prior_count) > 0
+
+    def fit_scale_prior(self, class_id: Tensor, scale: Tensor) -> None:
+        """Set ``scale_prior`` to the median ``scale`` (m) of each class id of ``class_id``
+        (training instances, (N,)); a class without instances gets the overall median."""
+        if not self.uses_scale_prior:
+            return
+        if len(scale) == 0:
+            raise ValueError("no training instances to fit the scale prior on")
+        scale = scale.to(self.scale_prior)
+        prior = torch.full_like(self.scale_prior, float(scale.median()))
+        for c in torch.unique(class_id).tolist():
+            if 0 <= c < prior.shape[0]:
+                prior[c] = scale[class_id == c].median()
+        self.scale_prior.copy_(prior)
+        self.scale_prior_count.fill_(len(scale))
+
+    def pose_decoding(self, depth: Tensor, intrinsics: Tensor | Any) -> PoseAnchor | None:
+        """What decoding this network's outputs for ``depth`` (B, 1, H, W) needs (see
+        :func:`~scenegrasp.models.scene_net.pose_anchor.decode_anchor`)."""
+        prior = self.scale_prior if self.uses_scale_prior else None
+        return decode_anchor(self.config, depth, intrinsics, prior)
 
     @classmethod
     def from_preset(cls, name: str, **overrides: Any) -> SceneGraspNet:
@@ -319,6 +392,31 @@ class SceneGraspNet(nn.Module):
             elif isinstance(m, nn.BatchNorm2d):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
+        # The heatmap starts at a prior of HEATMAP_PRIOR per pixel, not 0.5 (CenterNet, after
+        # RetinaNet): nearly every pixel is background, and a start at 0.5 makes the first
+        # steps of a focal loss all about the background.
+        first = self.dense_heads.merges[0].predictor
+        assert isinstance(first, nn.Conv2d) and first.bias is not None
+        with torch.no_grad():
+            first.bias[0] = -math.log((1.0 - HEATMAP_PRIOR) / HEATMAP_PRIOR)
+        if self.config.pose_encoding == "anchored":
+            self._init_anchored_pose()
+
+    def _init_anchored_pose(self) -> None:
+        """Anchored pose channels start at 'the object sits at its cell, at the observed depth,
+        of its class's median scale, facing along its ray': near-zero weights, and biases at
+        identity rotation and zero offsets, so that early steps refine a sensible pose instead
+        of undoing a random one."""
+        predictor = self.cell_heads.merges[-1].predictor
+        assert isinstance(predictor, nn.Conv2d) and predictor.bias is not None
+        r = rotation_channels(self.config.rotation)
+        pose = slice(predictor.out_channels - (r + 4), predictor.out_channels)
+        identity = rotation_to_output(torch.eye(3), self.config.rotation)
+        with torch.no_grad():
+            # not exactly 0: the branches below would get no gradient in the first step
+            predictor.weight[pose] = torch.randn_like(predictor.weight[pose]) * 1e-5
+            predictor.bias[pose] = 0.0
+            predictor.bias[pose.start : pose.start + r] = identity
 
     def forward(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
         """(B, 3, H, W) RGB in [0, 1] and (B, 1, H, W) depth (m) -> the maps of :data:`OUTPUT_KEYS`.
@@ -333,7 +431,7 @@ class SceneGraspNet(nn.Module):
         stem = torch.cat((self.rgb_stem(x_rgb), self.depth_stem(x_depth)), dim=1)
         # One ReLU for all heads: the public code applies it at the input of every head.
         pyramid = [F.relu(p) for p in self.fpn(self.trunk(stem))]
-        heatmap_logits, segmentation, depth_out = self.dense_heads(pyramid)
+        heatmap_logits, segmentation, depth_out, *nocs = self.dense_heads(pyramid)
         embedding, pose = self.cell_heads(pyramid[-3:])
         return {
             "heatmap_logits": heatmap_logits,
@@ -342,6 +440,7 @@ class SceneGraspNet(nn.Module):
             "depth": depth_out * self.config.depth_scale,
             "embedding": embedding,
             "pose": pose,
+            **({"nocs": nocs[0]} if nocs else {}),
         }
 
 

@@ -1,0 +1,79 @@
+"""Stage-2 diagnostics: exact poses give zero errors, a constant guess does not, matching counts."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from scenegrasp.metrics.scene_diagnostics import POSE_DIAGNOSTIC_KEYS, SceneDiagnostics
+from scenegrasp.models.scene_net.decode import Detections
+
+H, W, S = 32, 48, 8
+
+
+def _rot(angle: float) -> torch.Tensor:
+    c, s = math.cos(angle), math.sin(angle)
+    return torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _batch_and_outputs():
+    """Two objects (a camera, non-symmetric, and a bottle, symmetric) whose pose channels at
+    their centre cells hold their exact absolute poses."""
+    classes = torch.tensor([[3, 1]])
+    rotations = torch.stack((_rot(0.3), _rot(1.2)))[None]
+    translations = torch.tensor([[[0.1, 0.0, 0.7], [-0.1, 0.05, 0.9]]])
+    scales = torch.tensor([[0.2, 0.3]])
+    centres = torch.tensor([[[12.0, 9.0], [36.0, 20.0]]])  # (u, v)
+    pose = torch.zeros(1, 13, H // S, W // S)
+    for m in range(2):
+        u, v = centres[0, m].long().tolist()
+        pose[0, :9, v // S, u // S] = rotations[0, m].flatten()
+        pose[0, 9:12, v // S, u // S] = translations[0, m]
+        pose[0, 12, v // S, u // S] = scales[0, m]
+    batch = {"gt_valid": torch.tensor([[True, True]]), "gt_centre_px": centres,
+             "gt_class_id": classes, "gt_rotation_raw": rotations, "gt_translation": translations,
+             "gt_scale": scales, "gt_handle_visible": torch.tensor([[-1, -1]], dtype=torch.int8)}  # fmt: skip
+    return batch, {"pose": pose}
+
+
+def _detections(translation_offset: float, n_extra: int = 0) -> Detections:
+    batch, _ = _batch_and_outputs()
+    k = 2 + n_extra
+    peaks = torch.tensor([[9, 12], [20, 36]] + [[2, 2]] * n_extra)  # (v, u); extras far away
+    t = torch.cat((batch["gt_translation"][0], torch.zeros(n_extra, 3))) + translation_offset
+    return Detections(
+        class_id=torch.tensor([3, 1] + [1] * n_extra), score=torch.ones(k),
+        embedding=torch.zeros(k, 4), rotation=torch.cat((batch["gt_rotation_raw"][0],
+                                                         torch.eye(3).expand(n_extra, 3, 3))),
+        translation=t, scale=torch.cat((batch["gt_scale"][0], torch.ones(n_extra))), peaks=peaks,
+    )  # fmt: skip
+
+
+def test_exact_poses_score_zero_and_detections_are_matched():
+    batch, outputs = _batch_and_outputs()
+    diag = SceneDiagnostics()
+    diag.update(outputs, batch, [_detections(0.02, n_extra=2)], anchor=None)
+    got = diag.compute()
+    for key in POSE_DIAGNOSTIC_KEYS:
+        assert got[f"gtcell_{key}"] == pytest.approx(0.0, abs=1e-4), key
+    assert got["peak_t_x_cm"] == pytest.approx(2.0, abs=1e-4)
+    assert got["peak_rot_nonsym_deg"] == pytest.approx(0.0, abs=1e-3)
+    assert got["det_recall"] == 1.0 and got["det_precision"] == pytest.approx(0.5)
+    # the constant guess is the per-axis median: not zero for two different objects
+    assert got["const_t_x_cm"] == pytest.approx(10.0, abs=1e-4)
+    assert got["num_instances"] == 2
+
+
+def test_a_peak_too_far_away_finds_nothing():
+    batch, outputs = _batch_and_outputs()
+    far = _detections(0.0)
+    far.peaks = far.peaks + 30
+    diag = SceneDiagnostics(match_px=10.0)
+    diag.update(outputs, batch, [far], anchor=None)
+    got = diag.compute()
+    assert got["det_recall"] == 0.0 and got["det_precision"] == 0.0
+    assert math.isnan(got["peak_t_x_cm"])
+    diag.reset()
+    assert diag.compute() == {}
