@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Stage 1 on 2 CPU cores in at most one hour (experiment=stage1_cpu), then the scale figure of
-# a test mug from its best checkpoint; results into experiments/results/stage1_cpu/.
+# Stage 1 on 2 CPU cores in at most one hour (experiment=stage1_cpu); its metrics, config and
+# scale figure (the first test object decoded at four scales) into experiments/results/stage1_cpu/.
 #   bash experiments/stage1_cpu.sh        # needs data/generated/objects/default (scenegrasp generate objects)
 set -euo pipefail
 out=experiments/results/stage1_cpu
@@ -8,7 +8,5 @@ mkdir -p "$out"
 run=outputs/train_shapegrasp/runs/stage1_cpu_$(date +%Y%m%d_%H%M%S)
 start=$(date +%s)
 scenegrasp train shapegrasp experiment=stage1_cpu hydra.run.dir="$run"
-echo "wall clock: $(( $(date +%s) - start )) s" | tee "$out/wall_clock.txt"
-cp "$run/metrics.json" "$run/config.yaml" "$out/"
-best=$(python -c "import json,sys; print(json.load(open('$run/metrics.json'))['best_checkpoint'])")
-scenegrasp figure scales checkpoint="$run/$best" category=mug out="$out/scale_figure_mug.png"
+echo "wall clock: $(( $(date +%s) - start )) s"
+cp "$run/metrics.json" "$run/config.yaml" "$run/scale_figure.png" "$out/"

@@ -2,19 +2,20 @@ task_name: train_shapegrasp
 seed: 0
 ckpt_path: last
 test: true
+optimized_metric: null
 scale_figure:
   enabled: true
   n_scales: 4
   scales: null
   n_grasps: 5
 paths:
-  root_dir: /work/main
-  data_dir: /work/main/data
-  log_dir: /work/main/outputs
-  output_dir: /work/main/outputs/train_shapegrasp/runs/2026-12-13_16-52-06_539665
+  root_dir: .
+  data_dir: data
+  log_dir: outputs
+  output_dir: outputs/stage1_cpu
 data:
   _target_: scenegrasp.data.shape_grasp.ShapeGraspDataModule
-  root: /work/main/data/generated/objects/default
+  root: data/generated/objects/default
   batch_size: 16
   num_workers: 0
   n_points: 1024
@@ -37,9 +38,14 @@ model:
     encoder_global_widths:
     - 256
     - 1024
+    decoder: mlp
     decoder_widths:
     - 512
     - 1024
+    pointwise_width: 128
+    grasp_offset: true
+    grasp_prior: category_scale
+    grasp_prior_bins: 4
     n_width_bins: 10
     max_width: 0.08
     use_scale: true
@@ -67,7 +73,8 @@ loss:
   theta_chamfer: 0.0028
   gate: true
   nn_radius: 0.1
-  top_k: 256
+  top_k: null
+  pos_weight: null
   d0: 0.1034
   max_width: 0.08
   n_width_bins: 10
@@ -80,7 +87,7 @@ loss:
   check_inputs: true
 trainer:
   _target_: lightning.pytorch.Trainer
-  default_root_dir: /work/main/outputs/train_shapegrasp/runs/2026-12-13_16-52-06_539665
+  default_root_dir: outputs/stage1_cpu
   accelerator: cpu
   devices: 1
   max_epochs: 30
@@ -97,7 +104,7 @@ trainer:
 logger:
   csv:
     _target_: scenegrasp.training.loggers.ResumableCSVLogger
-    save_dir: /work/main/outputs/train_shapegrasp/runs/2026-12-13_16-52-06_539665
+    save_dir: outputs/stage1_cpu
     name: csv
     version: ''
     prefix: ''
@@ -105,7 +112,7 @@ logger:
 callbacks:
   model_checkpoint:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
-    dirpath: /work/main/outputs/train_shapegrasp/runs/2026-12-13_16-52-06_539665/checkpoints
+    dirpath: outputs/stage1_cpu/checkpoints
     filename: epoch{epoch:03d}-step{step:06d}
     monitor: val/chamfer
     mode: min
@@ -118,4 +125,8 @@ callbacks:
     logging_interval: step
   progress_bar:
     _target_: lightning.pytorch.callbacks.TQDMProgressBar
-    refresh_rate: 0
+    refresh_rate: 10
+  checkpoint_on_signal:
+    _target_: scenegrasp.training.callbacks.CheckpointOnSignal
+    signals:
+    - SIGUSR2

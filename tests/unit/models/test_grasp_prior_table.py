@@ -175,3 +175,24 @@ def test_training_fits_the_table_and_the_checkpoint_carries_it(tiny_object_set, 
     assert table.get_buffer("logits")[6].abs().sum() > 0  # mugs (NOCS 6) are in the tiny set
     out = module(torch.rand(2, 50, 3) - 0.5, torch.tensor([0.12, 0.2]), torch.tensor([4, 6]))
     assert out.grasp_logit.shape == (2, 128)
+
+
+def test_the_onnx_decoder_takes_the_categories_and_matches_torch(tmp_path):
+    pytest.importorskip("onnxruntime")
+    from scenegrasp.inference.onnx_backend import DecoderInfo, OnnxShapeDecoder
+    from scenegrasp.inference.onnx_export import decoder_inputs, export_decoder
+
+    model = _model()
+    assert decoder_inputs(model) == ("embedding", "scale", "category")
+    path = export_decoder(model, tmp_path / "decoder.onnx")
+    onnx = OnnxShapeDecoder(path, DecoderInfo(16, float(model.decoder.max_width)))
+    assert onnx.takes_category
+    embedding = torch.randn(len(SCALES), 16, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        ref = model.decode(embedding, SCALES, category=CATEGORIES)
+    got = onnx.decode(embedding, SCALES, category=CATEGORIES)
+    torch.testing.assert_close(got.grasp_logit, ref.grasp_logit, atol=1e-4, rtol=1e-4)
+    other = onnx.decode(embedding, SCALES, category=torch.full_like(CATEGORIES, 6))
+    assert not torch.allclose(other.grasp_logit, got.grasp_logit, atol=1e-3)  # the prior is in
+    with pytest.raises(ValueError, match="category"):
+        onnx.decode(embedding, SCALES)

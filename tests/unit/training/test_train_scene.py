@@ -192,8 +192,7 @@ def test_stage2_memorises_a_few_frames(scene_root, tmp_path):
     run_dir = tmp_path / "memorise"
     summary = train_scenegrasp(_cfg(
         run_dir, scene_root, "data.val_split=train", "trainer.max_epochs=150", "test=false",
-        "trainer.check_val_every_n_epoch=150", "loss.heatmap_loss=focal", "loss.heatmap_weight=1.0",
-        "loss.pose_weight=1.0", "model.optimizer.lr=3e-3", "model.decode.threshold=0.3",
+        "trainer.check_val_every_n_epoch=150", "model.optimizer.lr=3e-3",
     ))  # fmt: skip
     assert summary["global_step"] == 150 * STEPS_PER_EPOCH
     last = [r for r in _rows(run_dir) if r.get("val/det_recall")][-1]
