@@ -24,7 +24,7 @@ loss:
 trainer:
   accelerator: cpu
   max_epochs: 60
-  max_time: "00:00:05:00"
+  max_time: "00:00:08:00"    # a cap: 60 epochs (300 steps) take ~4.5 min on 2 unshared cores
   log_every_n_steps: 5
 
 callbacks:

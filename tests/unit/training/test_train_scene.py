@@ -84,13 +84,13 @@ def test_run_writes_checkpoints_metrics_and_logs(trained):
 
 
 def test_loss_falls_when_overfitting_one_batch(scene_root, tmp_path):
-    # 40 steps: the heatmap starts at its 0.1 prior, so the first loss is already lower than
-    # from a 0.5 start and halving it takes longer than the 20 steps it once took
+    # 80 steps: the heatmap and pose channels start at a sensible prior and the pose term
+    # (weight 10) dominates, so halving the loss takes longer than the 20 steps it once took
     run_dir = tmp_path / "overfit"
     train_scenegrasp(_cfg(run_dir, scene_root, "+trainer.overfit_batches=1",
-                          "trainer.max_epochs=40", "test=false"))  # fmt: skip
+                          "trainer.max_epochs=80", "test=false"))  # fmt: skip
     losses = [v for _, v in _train_losses(run_dir)]
-    assert len(losses) == 40
+    assert len(losses) == 80
     assert losses[-1] < 0.5 * losses[0], losses
 
 
