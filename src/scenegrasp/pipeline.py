@@ -154,11 +154,12 @@ def _run(step: Step, args: Sequence[str], log_dir: Path) -> None:
         )
 
 
-#: The main job's floors (issue 15): (label, metrics.json section, key, floor in %, strict).
+#: The main job's floors (issue 15): (label, metrics.json section, key, to percent, floor in %,
+#: strict). The evaluation writes pose mAP in percent and grasp coverage as a fraction.
 PIPELINE_FLOORS = (
-    ("IoU25", "pose_scalars", "iou25", 40.0, False),
-    ("10deg10cm", "pose_scalars", "10deg10cm", 15.0, False),
-    ("grasp max coverage", "grasps", "grasp/max_coverage", 0.0, True),
+    ("IoU25", "pose_scalars", "iou25", 1.0, 40.0, False),
+    ("10deg10cm", "pose_scalars", "10deg10cm", 1.0, 15.0, False),
+    ("grasp max coverage", "grasps", "grasp/max_coverage", 100.0, 0.0, True),
 )
 
 
@@ -174,12 +175,12 @@ def _floor_lines(out: Path) -> list[str]:
     """The measured figures beside the main job's floors, and stage 1 beside its prior."""
     lines = ["", "## Floors", "", "| figure | measured | floor | met |", "|---|---|---|---|"]
     metrics = _read_json(out / "eval" / "metrics.json") or {}
-    for label, section, key, floor, strict in PIPELINE_FLOORS:
+    for label, section, key, to_percent, floor, strict in PIPELINE_FLOORS:
         value = (metrics.get(section) or {}).get(key)
         if value is None:
             lines.append(f"| {label} | - | {'>' if strict else '>='} {floor:g} | no |")
             continue
-        pct = 100.0 * float(value)
+        pct = to_percent * float(value)
         met = pct > floor if strict else pct >= floor
         lines.append(f"| {label} | {pct:.1f} | {'>' if strict else '>='} {floor:g} | "
                      f"{'yes' if met else 'no'} |")  # fmt: skip

@@ -122,7 +122,7 @@ def test_summary_floors_read_the_eval_and_stage1_metrics(tmp_path):
     (tmp_path / "eval").mkdir()
     (tmp_path / "stage1").mkdir()
     (tmp_path / "eval" / "metrics.json").write_text(json.dumps(
-        {"pose_scalars": {"iou25": 0.52, "10deg10cm": 0.1}, "grasps": {"grasp/max_coverage": 0.0}}
+        {"pose_scalars": {"iou25": 52.0, "10deg10cm": 10.0}, "grasps": {"grasp/max_coverage": 0.0}}
     ))  # fmt: skip
     (tmp_path / "stage1" / "metrics.json").write_text(json.dumps(
         {"test": {"test/gs_ap": 0.6, "test/prior_gs_ap": 0.5}}
