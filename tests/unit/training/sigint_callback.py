@@ -33,6 +33,16 @@ def sigint_overrides(step: int) -> list[str]:
             f"+callbacks.sigint.step={step}"]  # fmt: skip
 
 
+def default_sigint() -> None:
+    """``preexec_fn`` of a training subprocess: SIGINT back to its default disposition.
+
+    A shell without job control starts background commands with SIGINT ignored, and a child
+    inherits that: Python then installs no Ctrl-C handler, and the test's SIGINT would do
+    nothing. The tests must not depend on how pytest itself was started.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def env_with_this_folder() -> dict[str, str]:
     """The environment of a training subprocess that can import this module."""
     here = os.path.dirname(os.path.abspath(__file__))

@@ -294,7 +294,7 @@ def test_ctrl_c_mid_training_exits_130_keeping_the_last_checkpoint(object_root, 
     import subprocess
     import sys
 
-    from sigint_callback import env_with_this_folder, sigint_overrides
+    from sigint_callback import default_sigint, env_with_this_folder, sigint_overrides
 
     run_dir = tmp_path / "run"
     proc = subprocess.run(
@@ -302,6 +302,7 @@ def test_ctrl_c_mid_training_exits_130_keeping_the_last_checkpoint(object_root, 
          "trainer=cpu", f"data.root={object_root}", "scale_figure.enabled=false",
          f"hydra.run.dir={run_dir}", *sigint_overrides(TINY_STEPS_PER_EPOCH + 1)],
         cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env_with_this_folder(),
+        preexec_fn=default_sigint,
     )  # fmt: skip
     assert proc.returncode == 130, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr[-3000:]
