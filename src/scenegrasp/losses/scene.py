@@ -292,9 +292,7 @@ def scene_loss(
     cfg = config if config is not None else SceneLossConfig()
     anchor, cell_class = None, None
     if check_pose_encoding(pose_encoding) == "anchored":
-        base = anchor_for(pose_encoding, batch["depth"], batch["intrinsics"])
-        assert base is not None
-        anchor = PoseAnchor(base.depth, base.intrinsics, scale_prior=scale_prior)
+        anchor = anchor_for(pose_encoding, batch["depth"], batch["intrinsics"], scale_prior)
         if scale_prior is not None:
             cell_class = owner_classes(batch["instance_map"], batch["gt_class_id"])
     pred, target = pose_pairs(

@@ -112,17 +112,26 @@ class PoseAnchor:
             )
 
 
-def anchor_for(pose_encoding: str, depth: Tensor, intrinsics: Tensor | Any) -> PoseAnchor | None:
+def _batch_intrinsics(depth: Tensor, intrinsics: Tensor | Any) -> Tensor:
+    """(B, 3, 3) intrinsics on ``depth``'s device and dtype from (B, 3, 3) or one (3, 3)."""
+    k = torch.as_tensor(intrinsics, dtype=depth.dtype, device=depth.device)
+    return k.expand(depth.shape[0], 3, 3) if k.ndim == 2 else k
+
+
+def anchor_for(
+    pose_encoding: str,
+    depth: Tensor,
+    intrinsics: Tensor | Any,
+    scale_prior: Tensor | None = None,
+) -> PoseAnchor | None:
     """The :class:`PoseAnchor` a decoder of ``pose_encoding`` needs (``None`` for absolute).
 
-    ``intrinsics``: (B, 3, 3) or one (3, 3) matrix (any array-like) for the whole batch.
+    ``intrinsics``: (B, 3, 3) or one (3, 3) matrix (any array-like) for the whole batch;
+    ``scale_prior``: the per-class scale references of a ``class_prior`` scale channel.
     """
     if check_pose_encoding(pose_encoding) == "absolute":
         return None
-    k = torch.as_tensor(intrinsics, dtype=depth.dtype, device=depth.device)
-    if k.ndim == 2:
-        k = k.expand(depth.shape[0], 3, 3)
-    return PoseAnchor(depth, k)
+    return PoseAnchor(depth, _batch_intrinsics(depth, intrinsics), scale_prior=scale_prior)
 
 
 def decode_anchor(
@@ -135,12 +144,10 @@ def decode_anchor(
     nocs_pose = config.nocs_pose if getattr(config, "nocs_head", False) else None
     if not anchored and nocs_pose is None:
         return None
-    base = anchor_for("anchored", depth, intrinsics)
-    assert base is not None
     prior = scale_prior if anchored and config.scale_encoding == "class_prior" else None
     if anchored and config.scale_encoding == "class_prior" and prior is None:
         raise ValueError("a class_prior scale encoding needs the network's scale_prior buffer")
-    return PoseAnchor(base.depth, base.intrinsics, anchored, nocs_pose, prior)
+    return PoseAnchor(depth, _batch_intrinsics(depth, intrinsics), anchored, nocs_pose, prior)
 
 
 def anchor_depth(
