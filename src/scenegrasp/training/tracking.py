@@ -46,6 +46,7 @@ import numbers
 import os
 import shutil
 import struct
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -247,8 +248,33 @@ def finish_wandb(loggers: Sequence[Any], exit_code: int = 0) -> None:
         return
     import wandb
 
-    if wandb.run is not None:
-        wandb.finish(exit_code=exit_code)
+    run = wandb.run
+    if run is None:
+        return
+    log_file = Path(run.settings.sync_file) if run.settings._offline else None
+    wandb.finish(exit_code=exit_code)
+    if log_file is not None:
+        _wait_for_exit_record(log_file)
+
+
+def _wait_for_exit_record(log_file: Path, timeout_s: float = 60.0) -> None:
+    """Block until wandb-core has written the run's exit record to its ``.wandb`` file.
+
+    ``wandb.finish`` returns once the exit is acknowledged, but wandb-core closes (flushes) the
+    transaction log asynchronously, so on a loaded machine a reader right after ``finish`` (a
+    test, an eval continuing the run) could see the log without its tail.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if any(r.WhichOneof("record_type") == "exit" for r in wandb_records(log_file)):
+                return
+        except (OSError, ValueError):
+            pass  # not created or not yet headed: wait
+        if time.monotonic() > deadline:
+            log.warning("W&B: %s has no exit record %.0f s after finish", log_file, timeout_s)
+            return
+        time.sleep(0.05)
 
 
 # --------------------------------------------------------------------------------------------
@@ -468,7 +494,8 @@ def wandb_records(path: str | Path) -> Iterator[Any]:
 
     The file is a LevelDB-style log: a 7-byte header (``:W&B``, magic, version), then 32 KiB
     blocks of chunks, each with a 7-byte header (CRC32C, length, type FULL/FIRST/MIDDLE/LAST);
-    a record is one FULL chunk or FIRST, MIDDLE..., LAST. CRCs are not checked.
+    a record is one FULL chunk or FIRST, MIDDLE..., LAST. CRCs are not checked; a last chunk
+    cut short (a log still being written) ends the records.
 
     Raises:
         ValueError: not a ``.wandb`` file.
@@ -489,6 +516,8 @@ def wandb_records(path: str | Path) -> Iterator[Any]:
             pos += left
             continue
         chunk = data[pos + _HEADER : pos + _HEADER + length]
+        if len(chunk) < length:  # a record still being written: the log ends before it
+            return
         pos += _HEADER + length
         if kind == _FIRST:
             pending = chunk

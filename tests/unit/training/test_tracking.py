@@ -16,7 +16,7 @@ import pytest
 from scenegrasp import cli
 from scenegrasp.config import compose_config
 from scenegrasp.training.loggers import read_metrics_csv
-from scenegrasp.training.tracking import metrics_table, read_wandb_history
+from scenegrasp.training.tracking import metrics_table, read_wandb_history, wandb_records
 from scenegrasp.training.train import train_shapegrasp
 from scenegrasp.utils.markdown import markdown_table
 
@@ -83,6 +83,35 @@ def test_wandb_offline_files_hold_metrics_config_figure_and_table(tracked):
     assert table["data"][0][chamfer] == pytest.approx(summary["test"]["test/chamfer"])
     saved = (_offline_run(run_dir) / "files" / "resolved_config.yaml").read_text()
     assert saved == (run_dir / "config.yaml").read_text()
+
+
+def test_a_log_cut_anywhere_reads_as_a_prefix_of_its_records_and_the_finish_wait_ends(
+    tracked, tmp_path, caplog
+):
+    """wandb-core may still be writing the log when it is read: a cut file gives the records
+    written so far (never a garbled one), and waiting for an exit record that never comes ends
+    with a warning after its timeout."""
+    from scenegrasp.training import tracking
+
+    log = next(_offline_run(tracked["run_dir"]).glob("*.wandb")).read_bytes()
+    whole = [r.SerializeToString() for r in wandb_records_of(log, tmp_path / "whole.wandb")]
+    assert len(whole) > 10
+    for cut in range(7, len(log), 97):
+        part = [r.SerializeToString() for r in wandb_records_of(log[:cut], tmp_path / "cut.wandb")]
+        assert part == whole[: len(part)], cut
+    no_exit = tmp_path / "no_exit.wandb"
+    no_exit.write_bytes(log[:4096])
+    with caplog.at_level("WARNING", logger=tracking.__name__):
+        tracking._wait_for_exit_record(no_exit, timeout_s=0.2)
+    assert "no exit record" in caplog.text
+    caplog.clear()
+    tracking._wait_for_exit_record(tmp_path / "whole.wandb", timeout_s=0.2)
+    assert not caplog.text
+
+
+def wandb_records_of(data: bytes, path: Path) -> list:
+    path.write_bytes(data)
+    return list(wandb_records(path))
 
 
 def test_tensorboard_holds_scalars_the_figure_the_config_and_the_table(tracked):
