@@ -14,6 +14,9 @@ embeddings_path: null        # <root>/embeddings.npz from `scenegrasp embed obje
 batch_size: 8
 num_workers: 2
 max_frames: null
+# a virtual camera {fx, fy, cx, cy, width, height} the frames are resampled into (same optical
+# centre; e.g. half the rendered size on a CPU); null: as stored
+camera: null
 seed: ${seed}
 target:                      # SceneTargetConfig (REFERENCE section 5)
   stride: 8

@@ -71,6 +71,7 @@ from torch.utils.data import Dataset
 from scenegrasp.data.scene_targets import SceneTargetConfig, SceneTargets, make_scene_targets
 from scenegrasp.data.shape_grasp import SplitLoaders
 from scenegrasp.nocs.frame import NocsFrame
+from scenegrasp.nocs.virtual_camera import ResampledFrames, camera_matrix
 from scenegrasp.utils.io import atomic_path
 
 __all__ = [
@@ -518,6 +519,11 @@ class SceneDataModule(SplitLoaders, pl.LightningDataModule):
         batch_size: frames per batch (public code: 64).
         num_workers: loader worker processes (0: load in the main process).
         max_frames: at most this many frames per split (``None``: all).
+        camera: ``{fx, fy, cx, cy, width, height}`` of a virtual camera every split's frames
+            are resampled into before their targets are made
+            (:class:`~scenegrasp.nocs.virtual_camera.ResampledFrames`; e.g. half the rendered
+            size for a CPU budget), or ``None``: the frames as stored. The checkpoint records it
+            as the training camera, so the predictor resamples a user's image the same way.
         target: :class:`SceneTargetConfig` fields.
         augment: :class:`AugmentConfig` fields (training split only).
         depth_noise: ``DepthNoiseConfig`` fields for the training depth noise, or ``None`` (no
@@ -544,6 +550,7 @@ class SceneDataModule(SplitLoaders, pl.LightningDataModule):
         batch_size: int = 8,
         num_workers: int = 0,
         max_frames: int | None = None,
+        camera: Mapping[str, Any] | None = None,
         target: SceneTargetConfig | Mapping[str, Any] | None = None,
         augment: AugmentConfig | Mapping[str, Any] | None = None,
         depth_noise: Any = None,
@@ -562,6 +569,9 @@ class SceneDataModule(SplitLoaders, pl.LightningDataModule):
         self.batch_size = int(batch_size)
         self.num_workers = _check_seed(num_workers, "data.num_workers")
         self.max_frames = max_frames
+        self.camera = None if camera is None else dict(camera)
+        if self.camera is not None:
+            camera_matrix(self.camera, "data.camera")  # refuse a bad camera before any reading
         self.target = _config_from(SceneTargetConfig, target, "data.target")
         self.augment = _config_from(AugmentConfig, augment, "data.augment")
         self.depth_noise = _depth_noise_model(depth_noise)
@@ -616,8 +626,11 @@ class SceneDataModule(SplitLoaders, pl.LightningDataModule):
             return None
         if role not in self.datasets:
             train = role == "train"
+            frames = self._open_split(split)
+            if self.camera is not None:
+                frames = ResampledFrames(frames, self.camera)
             self.datasets[role] = SceneTargetDataset(
-                self._open_split(split),
+                frames,
                 self.embeddings,
                 self.target,
                 augment=self.augment if train else None,

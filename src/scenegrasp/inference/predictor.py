@@ -27,7 +27,8 @@ root's ``manifest.json`` when the checkpoint names it, or takes it as an argumen
 * *known training camera* (``resample=True``, the default): the image is resampled into a
   *virtual camera* with ``K_train`` and the training size: virtual pixel ``(u', v')`` takes the
   original pixel ``u = cx + (u' - cx_t) fx / fx_t``, ``v = cy + (v' - cy_t) fy / fy_t`` (bilinear
-  for RGB, nearest for depth, 0 outside: a scale by ``f / f_train`` and a crop / pad). Both
+  for RGB, nearest for depth, 0 outside: a scale by ``f / f_train`` and a crop / pad;
+  :mod:`scenegrasp.nocs.virtual_camera`, which ``data.camera`` uses for training frames). Both
   cameras share the optical centre and axes, so a virtual pixel sees the same ray and the same
   z-depth: the predicted translations, points and grasp poses are exact in the ORIGINAL camera
   frame; only pixel quantities (the peaks) are mapped back by the inverse 2D map. A training
@@ -51,7 +52,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -77,6 +77,7 @@ from scenegrasp.models.shape_grasp_module import (
     load_shapegrasp_checkpoint,
 )
 from scenegrasp.nocs.io import METRES_SUSPECT_MM, intrinsics_problem
+from scenegrasp.nocs.virtual_camera import virtual_to_original, warp_to_virtual
 from scenegrasp.objects.categories import ID_TO_CATEGORY
 
 __all__ = [
@@ -302,15 +303,6 @@ class PreparedInput:
     original_shape: tuple[int, int]
     resampled: bool
     K: np.ndarray
-
-
-def _virtual_map(K: np.ndarray, train: TrainingCamera) -> np.ndarray:
-    """(2, 3) affine: virtual pixel (u', v', 1) -> original pixel (u, v)."""
-    Kt = train.K
-    sx, sy = K[0, 0] / Kt[0, 0], K[1, 1] / Kt[1, 1]
-    return np.array(
-        [[sx, 0.0, K[0, 2] - sx * Kt[0, 2]], [0.0, sy, K[1, 2] - sy * Kt[1, 2]]], dtype=np.float64
-    )
 
 
 def _pad_to(x: Tensor, divisor: int) -> Tensor:
@@ -592,16 +584,13 @@ class Predictor:
                 self._warn_focal(Kc, train)
             identity = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
             return PreparedInput(image, metres, identity, shape, False, Kc)
-        to_original = _virtual_map(Kc, train)
+        to_original = virtual_to_original(Kc, train.K)
         same = shape == (train.height, train.width) and np.allclose(to_original, np.eye(2, 3))
         if same:
             return PreparedInput(image, metres, np.eye(2, 3), shape, False, Kc)
         size = (train.width, train.height)
-        flags = cv2.WARP_INVERSE_MAP
-        warped_rgb = cv2.warpAffine(image, to_original, size, flags=cv2.INTER_LINEAR | flags,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
-        warped_depth = cv2.warpAffine(metres, to_original, size, flags=cv2.INTER_NEAREST | flags,
-                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+        warped_rgb = warp_to_virtual(image, to_original, size, linear=True, fill=0)
+        warped_depth = warp_to_virtual(metres, to_original, size, linear=False, fill=0)
         return PreparedInput(
             np.clip(warped_rgb, 0.0, 1.0), warped_depth, to_original, shape, True, train.K
         )

@@ -255,6 +255,26 @@ def test_datamodule_config_typos_are_named():
     assert dm.target.stride == 4 and dm.augment == AugmentConfig()
 
 
+def test_datamodule_resamples_every_split_into_the_virtual_camera(tmp_path, monkeypatch):
+    """Half the focal length about the image centre: half-size images and targets, the
+    virtual K in the batch (what the checkpoint records), the same 3D poses."""
+    camera = {"fx": 30.0, "fy": 30.0, "cx": 16.0, "cy": 12.0, "width": 32, "height": 24}
+    plain, halved = _module(tmp_path, monkeypatch), _module(tmp_path, monkeypatch, camera=camera)
+    for dm in (plain, halved):
+        dm.setup("fit")
+    for loader in ("train_dataloader", "val_dataloader"):
+        a, b = (next(iter(getattr(dm, loader)())) for dm in (plain, halved))
+        assert b["rgb"].shape[2:] == b["depth"].shape[2:] == (24, 32)
+        assert b["pose"].shape[2:] == (3, 4)
+        np.testing.assert_allclose(b["intrinsics"][0], [[30, 0, 16], [0, 30, 12], [0, 0, 1]])
+        torch.testing.assert_close(b["gt_translation"], a["gt_translation"])
+        torch.testing.assert_close(b["gt_valid"], a["gt_valid"])
+        v = a["gt_valid"]  # u' = (u - 32) / 2 + 16, up to half a pixel of mask rounding
+        assert (b["gt_centre_px"][v] - a["gt_centre_px"][v] / 2).abs().max() <= 0.5
+    with pytest.raises(ValueError, match=r"data.camera must have exactly the keys"):
+        SceneDataModule("r", camera={"fx": 30.0})
+
+
 @dataclass
 class _FakeNoiseConfig:
     enabled: bool = True
