@@ -29,7 +29,7 @@ model:
   val_pose_map: true
 
 trainer:
-  max_epochs: 16
+  max_epochs: 36
   max_time: "00:01:45:00"
   log_every_n_steps: 10
   num_sanity_val_steps: 0

@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,13 +41,16 @@ from scenegrasp.objects.categories import (
     Category,
     get_category,
 )
+from scenegrasp.objects.remesh import RemeshConfig, RepairReport, remesh, repair_report
 from scenegrasp.utils.io import write_text_atomic
 
 logger = logging.getLogger(__name__)
 
 SUPPORTED_SUFFIXES: tuple[str, ...] = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 
-RepairMode = bool | Literal["hull"]
+RepairMode = bool | Literal["hull", "winding", "manifold", "meshfix"]
+_REPAIR_MODES = (True, False, "hull", "winding", "manifold", "meshfix")
+_REPAIR_HINT = "repair must be True, False, 'winding', 'manifold', 'meshfix' or 'hull'"
 
 # Relative mismatch between a REAL model's mesh bbox diagonal and the norm of its .txt bbox
 # dimensions above which a warning is logged (the NOCS maps are defined with the .txt norm).
@@ -102,6 +106,8 @@ class CanonicalMesh:
             gives back the file geometry.
         nocs_bbox: shape (3,), the REAL model's bbox dimensions from its ``.txt`` in metres;
             ``None`` for everything else.
+        repair: what the repair did (method, distance to the source surface, volume,
+            concavity); ``None`` when imported with ``repair=False``.
     """
 
     mesh: trimesh.Trimesh
@@ -110,6 +116,7 @@ class CanonicalMesh:
     source: str
     original_scale: float
     nocs_bbox: np.ndarray | None = None
+    repair: RepairReport | None = None
 
     @property
     def metric_scale(self) -> float | None:
@@ -280,33 +287,48 @@ def axis_rotation(up_axis: str = "y", front_axis: str | None = None) -> np.ndarr
 # --------------------------------------------------------------------------------------------
 
 
-def _repair(mesh: trimesh.Trimesh, repair: RepairMode, name: str) -> trimesh.Trimesh:
-    """Apply the requested repair policy (see :func:`import_mesh`)."""
+def _repair(
+    mesh: trimesh.Trimesh, repair: RepairMode, name: str
+) -> tuple[trimesh.Trimesh, RepairReport | None]:
+    """Apply the requested repair policy (see :func:`import_mesh`); the result and its report."""
     if repair is False:
         if len(mesh.faces) == 0:
             raise MeshError(f"{name}: mesh has no faces")
-        return mesh
-    if repair is not True and repair != "hull":
-        raise ValueError(f"repair must be True, False or 'hull', got {repair!r}")
+        return mesh, None
+    if not any(repair is m or (isinstance(m, str) and repair == m) for m in _REPAIR_MODES):
+        raise ValueError(f"{_REPAIR_HINT}, got {repair!r}")
+    start = time.perf_counter()
     try:
-        return repair_mesh(mesh, name)
+        out, method = repair_mesh(mesh, name), "clean"
     except MeshError as exc:
-        if repair != "hull":
-            raise
-        logger.warning(
-            "%s: %s; replacing it by its convex hull (repair='hull'): concavities such as a "
-            "bowl's or mug's inside are lost",
-            name,
-            exc,
-        )
-        try:
-            hull = trimesh.convex.convex_hull(mesh)
-        except Exception as hull_exc:
-            raise MeshError(
-                f"{name}: not watertight and its convex hull failed "
-                f"({type(hull_exc).__name__}: {hull_exc})"
-            ) from hull_exc
-        return repair_mesh(hull, f"{name} (convex hull)")
+        if repair == "hull":
+            logger.warning(
+                "%s: %s; replacing it by its convex hull (repair='hull'): concavities such as a "
+                "bowl's or mug's inside are lost",
+                name,
+                exc,
+            )
+            try:
+                out = repair_mesh(trimesh.convex.convex_hull(mesh), f"{name} (convex hull)")
+            except Exception as hull_exc:
+                raise MeshError(
+                    f"{name}: not watertight and its convex hull failed "
+                    f"({type(hull_exc).__name__}: {hull_exc})"
+                ) from hull_exc
+            method = "hull"
+        else:
+            method = "winding" if repair is True else str(repair)
+            try:
+                out = remesh(mesh, RemeshConfig(method=method))
+            except MeshError as remesh_exc:
+                raise MeshError(
+                    f"{name}: mesh is not watertight and remeshing ({method}) failed: "
+                    f"{remesh_exc}; try another repair ('winding', 'manifold', 'meshfix') or "
+                    "repair='hull'"
+                ) from remesh_exc
+    report = repair_report(mesh, out, method, time.perf_counter() - start)
+    logger.info("%s: %s", name, report.summary())
+    return out, report
 
 
 def _bbox_diagonal(mesh: trimesh.Trimesh) -> float:
@@ -333,17 +355,20 @@ def import_mesh(
         category: category name or synset (validated with ``get_category``).
         up_axis: the file's up axis: ``"x"``, ``"y"``, ``"z"``, ``"-x"``, ``"-y"``, ``"-z"``.
         front_axis: optional file axis that becomes +z (must be perpendicular to ``up_axis``).
-        repair: ``True``: :func:`repair_mesh`, raising :class:`MeshError` if the mesh stays
-            open. ``"hull"``: same, but an unrepairable mesh is replaced by its convex hull
-            (manifold3d/boolean repair cannot close an open surface, so the hull is the only
-            general fallback; a warning is logged). ``False``: no repair (the mesh may be open).
+        repair: ``True``: :func:`repair_mesh` (merge, de-duplicate, fill small holes, fix
+            winding); a mesh still open is remeshed watertight keeping its shape
+            (:mod:`scenegrasp.objects.remesh`, ``winding``). ``"winding"``, ``"manifold"``,
+            ``"meshfix"``: the same with that remesher. ``"hull"``: an unrepairable mesh is
+            replaced by its convex hull (opt-in only: it erases cavities and handles; a warning
+            is logged). ``False``: no repair (the mesh may be open). The result's ``repair``
+            reports what was done.
         instance_id: id to record; defaults to the file stem.
 
     Raises:
         MeshFileNotFoundError: the file does not exist (a ``FileNotFoundError``).
         MeshInputError: (a ``MeshError``, so a ``ValueError``) see :func:`load_mesh`; also an
             unknown category, invalid axes or ``repair`` (checked before the file is read), a
-            mesh that is not watertight while ``repair`` is not ``"hull"``, or a degenerate one.
+            mesh that no repair closes, or a degenerate one.
             Every message is one line naming the file (and the argument).
     """
     path = Path(path)
@@ -356,8 +381,8 @@ def import_mesh(
         rotation = axis_rotation(up_axis, front_axis)
     except ValueError as exc:
         raise MeshInputError(f"{path}: {exc}") from None
-    if repair is not True and repair is not False and repair != "hull":
-        raise MeshInputError(f"{path}: repair must be True, False or 'hull', got {repair!r}")
+    if not any(repair is m or (isinstance(m, str) and repair == m) for m in _REPAIR_MODES):
+        raise MeshInputError(f"{path}: {_REPAIR_HINT}, got {repair!r}")
     mesh = load_mesh(path)
     try:
         return _canonical_from_mesh(
@@ -390,7 +415,7 @@ def _canonical_from_mesh(
         transform[:3, :3] = rotation
         mesh = mesh.copy()
         mesh.apply_transform(transform)  # also flips winding for improper maps (none here)
-    mesh = _repair(mesh, repair, name)
+    mesh, report = _repair(mesh, repair, name)
     scale = _bbox_diagonal(mesh)
     try:
         canonical = canonicalize(mesh)
@@ -402,6 +427,7 @@ def _canonical_from_mesh(
         instance_id=instance_id,
         source=name,
         original_scale=scale,
+        repair=report,
     )
 
 
@@ -596,7 +622,7 @@ class NocsObjModels:
         Raises:
             FileNotFoundError: a REAL model's ``.txt`` (or any mesh file) is missing.
             ValueError: a REAL ``.txt`` is malformed.
-            MeshError: the mesh is unreadable, or not watertight (unless ``repair="hull"``).
+            MeshError: the mesh is unreadable, or no repair closes it.
         """
         cat = get_category(record.category)
         if not record.is_real:

@@ -285,10 +285,25 @@ def test_import_mesh_bad_axis_fails_before_loading(tmp_path: Path) -> None:
         import_mesh(tmp_path / "missing.obj", "bottle", front_axis="q")
 
 
-def test_import_mesh_refuses_non_watertight(tmp_path: Path) -> None:
+def test_import_mesh_remeshes_an_open_mesh_keeping_its_shape(tmp_path: Path, caplog) -> None:
+    """A tube open at both ends stays a tube (a wall behind the sheet), not a closed can."""
     path = export(open_cylinder(), tmp_path / "open_can.obj")
-    with pytest.raises(MeshError, match=r"open_can\.obj: mesh is not watertight"):
-        import_mesh(path, "can")
+    with caplog.at_level(logging.INFO, logger="scenegrasp.objects.mesh_io"):
+        cm = import_mesh(path, "can")
+    assert cm.mesh.is_watertight and cm.mesh.volume > 0
+    assert_canonical(cm.mesh)
+    assert cm.repair is not None and cm.repair.method == "winding"
+    assert cm.repair.surface_distance < 0.01  # of the diagonal
+    solid = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=24)
+    assert cm.repair.volume < 0.2 * solid.volume  # hollow: a wall, not a filled can
+    assert cm.repair.concavity > 0.7
+    assert "open_can.obj: repair winding: surface distance" in caplog.text
+
+
+def test_import_mesh_reports_a_closed_mesh_as_cleaned_only(tmp_path: Path) -> None:
+    cm = import_mesh(export(make_box((1, 2, 1)), tmp_path / "b.obj"), "can")
+    assert cm.repair is not None and cm.repair.method == "clean"
+    assert cm.repair.surface_distance < 1e-6 and cm.repair.faces_in == cm.repair.faces_out
 
 
 def test_import_mesh_hull_fallback_only_when_asked(tmp_path: Path, caplog) -> None:
@@ -309,8 +324,8 @@ def test_import_mesh_repair_false_keeps_open_mesh(tmp_path: Path) -> None:
 
 def test_import_mesh_rejects_bad_repair_value(tmp_path: Path) -> None:
     path = export(make_box((1, 1, 1)), tmp_path / "b.obj")
-    with pytest.raises(ValueError, match="repair must be True, False or 'hull'"):
-        import_mesh(path, "can", repair="manifold")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="repair must be True, False, 'winding'"):
+        import_mesh(path, "can", repair="pymeshlab")  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------------------------
@@ -462,13 +477,14 @@ def test_load_real_bbox_mismatch_warns(nocs_root: Path, caplog) -> None:
     assert cm.metric_scale == pytest.approx(np.linalg.norm([0.3, 0.3, 0.3]))
 
 
-def test_load_non_watertight_model_refused(nocs_root: Path) -> None:
+def test_load_non_watertight_model_is_remeshed_or_hulled_when_asked(nocs_root: Path) -> None:
     export(open_cylinder(), nocs_root / "val" / BOWL / "open1" / "model.obj")
     models = NocsObjModels(nocs_root)
     (rec,) = [r for r in models.instances("val") if r.model_id == "open1"]
-    with pytest.raises(MeshError, match=r"open1.model\.obj: mesh is not watertight"):
-        models.load(rec)
-    assert models.load(rec, repair="hull").mesh.is_watertight
+    remeshed, hull = models.load(rec), models.load(rec, repair="hull")
+    assert remeshed.mesh.is_watertight and remeshed.repair.method == "winding"
+    assert hull.mesh.is_watertight and hull.repair.method == "hull"
+    assert hull.repair.concavity < 0.01 < 0.5 < remeshed.repair.concavity
 
 
 def test_load_record_with_missing_mesh_file(tmp_path: Path) -> None:

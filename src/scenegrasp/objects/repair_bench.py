@@ -1,0 +1,292 @@
+"""The broken-mesh benchmark: procedural objects broken the ways real meshes are, repaired, and
+compared with the intact original (``scenegrasp bench repair``).
+
+The procedural objects are watertight and labelled, so every repair has a known answer. Each
+breakage (:data:`BREAKAGES`) makes an open, multi-part or inconsistent copy of a canonical mesh
+(unit bbox diagonal, y up):
+
+* ``holes``: three round patches of faces removed (radius 3 % of the diagonal);
+* ``open_top``: the faces of the top 1 % of the height removed (a mug's rim, a bottle's cap);
+* ``parts``: cut at a random height into an upper part (its cut closed by trimesh's hole fill
+  where it can) and a lower part left open at the cut and reaching 2 % of the diagonal into the
+  upper one (overlapping parts, an open end);
+* ``sheet``: the faces that look towards the vertical axis removed, so a mug's or bowl's wall
+  is a single zero-thickness sheet (its outer skin);
+* ``soup``: 20 % of the faces flipped, 10 % duplicated, 50 unreferenced vertices.
+
+The repaired copy is compared with the original: surface distance (fraction of the diagonal),
+volume and concavity, and, labelled at the original's scale, the graspable fraction and the
+per-point label agreement (each repaired point takes the label of its nearest original point).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from scenegrasp.objects.canonical import MeshError
+from scenegrasp.objects.remesh import RemeshConfig, concavity, remesh, surface_distance, timed
+
+__all__ = [
+    "BREAKAGES",
+    "RepairCase",
+    "break_mesh",
+    "case_table",
+    "run_bench_repair",
+    "run_case",
+    "summary_table",
+]
+
+log = logging.getLogger(__name__)
+
+
+def _remove(mesh: trimesh.Trimesh, drop: np.ndarray) -> trimesh.Trimesh:
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces[~drop], process=False)
+    out.remove_unreferenced_vertices()
+    return out
+
+
+def _holes(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    centres = mesh.triangles_center
+    seeds = centres[rng.choice(len(centres), 3, replace=False)]
+    drop = (np.linalg.norm(centres[:, None] - seeds[None], axis=-1) < 0.03).any(axis=1)
+    return _remove(mesh, drop)
+
+
+def _open_top(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    lo, hi = mesh.bounds
+    return _remove(mesh, mesh.triangles_center[:, 1] > hi[1] - 0.01 * (hi[1] - lo[1]) - 1e-9)
+
+
+def _parts(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    lo, hi = mesh.bounds
+    cut = lo[1] + rng.uniform(0.35, 0.65) * (hi[1] - lo[1])
+    height = mesh.triangles_center[:, 1]
+    upper = _remove(mesh, height < cut)
+    trimesh.repair.fill_holes(upper)  # its cut closed by fans where trimesh can
+    lower = _remove(mesh, height > cut + 0.02)
+    both = trimesh.util.concatenate([upper, lower])
+    assert isinstance(both, trimesh.Trimesh)
+    return both
+
+
+def _sheet(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    centre = mesh.bounds.mean(axis=0)
+    radial = mesh.triangles_center - centre
+    radial[:, 1] = 0.0
+    return _remove(mesh, np.einsum("nd,nd->n", mesh.face_normals, radial) < -1e-9)
+
+
+def _soup(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
+    faces = mesh.faces.copy()
+    flip = rng.random(len(faces)) < 0.2
+    faces[flip] = faces[flip][:, ::-1]
+    doubled = np.concatenate([faces, faces[rng.random(len(faces)) < 0.1]])
+    extra = rng.uniform(-0.5, 0.5, (50, 3))
+    return trimesh.Trimesh(np.concatenate([mesh.vertices, extra]), doubled, process=False)
+
+
+#: name -> ``(canonical mesh, rng) -> broken copy``
+BREAKAGES: dict[str, Callable[[trimesh.Trimesh, np.random.Generator], trimesh.Trimesh]] = {
+    "holes": _holes,
+    "open_top": _open_top,
+    "parts": _parts,
+    "sheet": _sheet,
+    "soup": _soup,
+}
+
+
+def break_mesh(mesh: trimesh.Trimesh, breakage: str, seed: int = 0) -> trimesh.Trimesh:
+    """A copy of the watertight canonical ``mesh`` broken by ``breakage`` (module docstring)."""
+    if breakage not in BREAKAGES:
+        raise ValueError(f"breakage must be one of {sorted(BREAKAGES)}, got {breakage!r}")
+    return BREAKAGES[breakage](mesh, np.random.default_rng(seed))
+
+
+@dataclass(frozen=True)
+class RepairCase:
+    """One broken mesh repaired by one method, against its original.
+
+    ``ok`` is False when the repair raised; ``error`` says why and the figures are NaN.
+    """
+
+    category: str
+    breakage: str
+    method: str
+    ok: bool
+    error: str
+    watertight_before: bool
+    surface_distance: float
+    volume_ratio: float
+    concavity_original: float
+    concavity: float
+    graspable_original: float
+    graspable: float
+    label_agreement: float
+    seconds: float
+
+    def row(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _labels(labeller: Any, mesh: trimesh.Trimesh, scale: float, seed: int) -> Any:
+    return labeller.label_scale(labeller.prepare(mesh, seed=seed), scale)
+
+
+def run_case(
+    original: trimesh.Trimesh,
+    category: str,
+    breakage: str,
+    methods: Sequence[str],
+    scale: float,
+    labeller: Any,
+    seed: int = 0,
+    config: RemeshConfig | None = None,
+) -> list[RepairCase]:
+    """Break ``original``, repair it with each method, label both at ``scale``, compare."""
+    broken = break_mesh(original, breakage, seed)
+    truth = _labels(labeller, original, scale, seed)
+    tree = cKDTree(truth.points)
+    base = dict(category=category, breakage=breakage, watertight_before=bool(broken.is_watertight),
+                concavity_original=concavity(original), graspable_original=truth.graspable_fraction)  # fmt: skip
+    cases = []
+    for method in methods:
+        cfg = RemeshConfig(**{**(config.__dict__ if config else {}), "method": method})
+        try:
+            repaired, seconds = timed(functools.partial(remesh, broken, cfg))
+            labels = _labels(labeller, repaired, scale, seed)
+        except (MeshError, ValueError, RuntimeError) as exc:
+            nan = float("nan")
+            cases.append(RepairCase(**base, method=method, ok=False, error=str(exc)[:200],
+                                    surface_distance=nan, volume_ratio=nan, concavity=nan,
+                                    graspable=nan, label_agreement=nan, seconds=nan))  # fmt: skip
+            continue
+        _, nearest = tree.query(labels.points)
+        agreement = float(np.mean(labels.success == truth.success[nearest]))
+        cases.append(RepairCase(
+            **base, method=method, ok=True, error="",
+            surface_distance=surface_distance(original, repaired),  # the diagonal is 1
+            volume_ratio=float(repaired.volume / original.volume), concavity=concavity(repaired),
+            graspable=labels.graspable_fraction, label_agreement=agreement, seconds=seconds,
+        ))  # fmt: skip
+    return cases
+
+
+# --------------------------------------------------------------------------------------------
+# scenegrasp bench repair
+# --------------------------------------------------------------------------------------------
+
+
+def summary_table(cases: Sequence[RepairCase]) -> str:
+    """Markdown: one row per method over every case, against the issue's floors."""
+    from scenegrasp.utils.markdown import markdown_table
+
+    rows = []
+    for method in sorted({c.method for c in cases}):
+        mine = [c for c in cases if c.method == method]
+        ok = [c for c in mine if c.ok]
+        dist = np.array([c.surface_distance for c in ok])
+        rel = np.array([abs(c.graspable - c.graspable_original) / max(c.graspable_original, 1e-9)
+                        for c in ok])  # fmt: skip
+        agree = np.array([c.label_agreement for c in ok])
+        rows.append([
+            method, f"{len(ok)} / {len(mine)}",
+            f"{100 * np.median(dist):.2f} / {100 * dist.max():.2f}" if ok else "-",
+            f"{np.mean(dist <= 0.01):.0%}" if ok else "-",
+            f"{np.mean(rel <= 0.25):.0%}" if ok else "-",
+            f"{np.median(agree):.3f} / {agree.min():.3f}" if ok else "-",
+            f"{np.mean(agree >= 0.9):.0%}" if ok else "-",
+            f"{np.median([c.seconds for c in ok]):.1f}" if ok else "-",
+        ])  # fmt: skip
+    columns = ["method", "closed", "distance % diag (median / max)", "distance <= 1 %",
+               "graspable within 25 %", "label agreement (median / min)", "agreement >= 0.90",
+               "seconds (median)"]  # fmt: skip
+    return markdown_table(columns, rows)
+
+
+def case_table(cases: Sequence[RepairCase]) -> str:
+    """Markdown: every case."""
+    from scenegrasp.utils.markdown import markdown_table
+
+    columns = ["category", "breakage", "method", "distance % diag", "volume ratio",
+               "concavity (orig -> repaired)", "graspable (orig -> repaired)", "label agreement"]  # fmt: skip
+    rows = [[c.category, c.breakage, c.method,
+             f"{100 * c.surface_distance:.2f}" if c.ok else f"failed: {c.error[:60]}",
+             f"{c.volume_ratio:.2f}", f"{c.concavity_original:.2f} -> {c.concavity:.2f}",
+             f"{c.graspable_original:.3f} -> {c.graspable:.3f}", f"{c.label_agreement:.3f}"]
+            for c in cases]  # fmt: skip
+    return markdown_table(columns, rows)
+
+
+def run_bench_repair(cfg: Any) -> list[Any]:
+    """Every category x breakage x method (``conf/bench_repair.yaml``); writes
+    ``repair_summary.md``, ``repair_cases.md`` and ``repair_cases.json`` to the run folder and
+    returns one record per case and figure."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    from scenegrasp.config import ConfigError
+    from scenegrasp.grasps.labeller import DenseGraspLabeller, LabellerConfig
+    from scenegrasp.objects.categories import get_category
+    from scenegrasp.objects.procedural import generate_object
+    from scenegrasp.utils.bench import BenchRecord, machine_settings
+    from scenegrasp.utils.io import to_jsonable, write_json_atomic, write_text_atomic
+
+    def node(key: str) -> dict[str, Any]:
+        value = OmegaConf.to_container(cfg[key], resolve=True)
+        if not isinstance(value, dict):
+            raise ConfigError(f"config node {key!r} must be a mapping, got {value!r}")
+        return {str(k): v for k, v in value.items()}
+
+    labeller = DenseGraspLabeller(LabellerConfig(**node("labeller")))
+    remesh_cfg = RemeshConfig(**node("remesh"))
+    breakages = list(cfg.breakages)
+    unknown = sorted(set(breakages) - set(BREAKAGES))
+    if unknown:
+        raise ConfigError(f"breakages {unknown} unknown; choose from {sorted(BREAKAGES)}")
+    methods = list(cfg.methods)
+    for method in methods:
+        RemeshConfig(**{**remesh_cfg.__dict__, "method": method})  # a typo fails before work
+    cases: list[RepairCase] = []
+    for name in cfg.categories:
+        category = get_category(str(name))
+        lo, hi = category.scale_range
+        scale = lo + float(cfg.scale_quantile) * (hi - lo)
+        original = generate_object(category.name, int(cfg.seed))
+        for breakage in breakages:
+            new = run_case(original, category.name, breakage, methods, scale, labeller,
+                           seed=int(cfg.seed), config=remesh_cfg)  # fmt: skip
+            for c in new:
+                log.info("%s %s %s: %s", c.category, c.breakage, c.method,
+                         f"distance {100 * c.surface_distance:.2f} %, agreement "
+                         f"{c.label_agreement:.3f}" if c.ok else f"failed: {c.error}")  # fmt: skip
+            cases.extend(new)
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    summary = summary_table(cases)
+    write_text_atomic(run_dir / "repair_summary.md", summary + "\n")
+    write_text_atomic(run_dir / "repair_cases.md", case_table(cases) + "\n")
+    write_json_atomic(run_dir / "repair_cases.json",
+                      to_jsonable([c.row() for c in cases], nonfinite_to_text=True))  # fmt: skip
+    print(summary)
+    base = {**machine_settings(), "voxel": remesh_cfg.voxel, "min_wall": remesh_cfg.min_wall}
+    records = []
+    for c in cases:
+        settings = {**base, "category": c.category, "breakage": c.breakage, "method": c.method}
+        records.append(BenchRecord("repair/closed", bool(c.ok), "", settings))
+        if c.ok:
+            records += [
+                BenchRecord("repair/surface_distance", c.surface_distance, "diag", settings),
+                BenchRecord("repair/graspable", c.graspable, "", settings),
+                BenchRecord("repair/graspable_original", c.graspable_original, "", settings),
+                BenchRecord("repair/label_agreement", c.label_agreement, "", settings),
+                BenchRecord("repair/seconds", c.seconds, "s", settings),
+            ]
+    return records
