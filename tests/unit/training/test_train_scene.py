@@ -172,6 +172,31 @@ def test_init_from_refuses_another_network_naming_tensors(trained, scene_root, t
         train_scenegrasp(cfg)
 
 
+def test_a_run_on_a_virtual_camera_records_it_and_the_predictor_resamples_into_it(
+    scene_root, tmp_path, checkpoints
+):
+    """data.camera at half the focal length (96x64 about the image centre): the batches, the
+    checkpoint's training camera and the predictor's network input are that camera, and a
+    160x128 frame is predicted through it."""
+    from scenegrasp.inference.predictor import Predictor
+    from scenegrasp.nocs.io import read_frame
+
+    camera = "data.camera={fx:72.2,fy:72.2,cx:47.5,cy:31.5,width:96,height:64}"
+    summary = train_scenegrasp(
+        _cfg(tmp_path / "half", scene_root, camera, "trainer.max_epochs=1", "test=false")
+    )
+    ckpt = tmp_path / "half" / summary["best_checkpoint"]
+    saved = torch.load(ckpt, map_location="cpu", weights_only=False)["scenegrasp"]["train_camera"]
+    assert saved == {"fx": pytest.approx(72.2), "fy": pytest.approx(72.2), "cx": 47.5,
+                     "cy": 31.5, "width": 96.0, "height": 64.0}  # fmt: skip
+    predictor = Predictor.from_checkpoint(ckpt, checkpoints["shape"], heatmap_threshold=0.0)
+    frame = read_frame(checkpoints["frame"], allow_empty=True)
+    assert frame.depth.shape == (128, 160)
+    prepared = predictor.prepare(frame.color, frame.depth, frame.intrinsics)
+    assert prepared.resampled and prepared.depth.shape == (64, 96)
+    assert isinstance(predictor.predict(frame.color, frame.depth, frame.intrinsics), list)
+
+
 def test_warmup_polynomial_schedule():
     from scenegrasp.models.scene_module import WarmupPolynomialLR
 
