@@ -13,3 +13,6 @@ distractors:            # NOCS class-0 clutter (synset folder "distractor"); mes
   train: 20             # only with label_distractors=true
   val: 4
   test: 4
+# user meshes made into instances beside the procedural ones (objects/mesh_sources.py), e.g.
+#   objects.meshes={root:my_meshes,layout:folders,up_axis:z}   layout: folders | csv | nocs
+meshes: null

@@ -129,12 +129,15 @@ class Backend:
         sample_parameters: ``(category, seed) -> JSON-serialisable shape parameters``.
         write_mesh: ``(obj_models_root, split, synset, model_id, mesh) -> path`` (atomic).
         make_labeller: ``(labeller config dict) -> Labeller``; called once per worker process.
+        import_mesh: ``(path, category, up_axis, repair, instance_id=) -> CanonicalMesh``
+            for user meshes (:func:`~scenegrasp.objects.mesh_io.import_mesh`; ``None``: that).
     """
 
     generate_object: Callable[[str, int], trimesh.Trimesh]
     sample_parameters: Callable[[str, int], dict[str, Any]]
     write_mesh: Callable[[Path, str, str, str, trimesh.Trimesh], Path]
     make_labeller: Callable[[dict[str, Any]], Labeller]
+    import_mesh: Callable[..., Any] | None = None
 
 
 def make_dense_labeller(config: dict[str, Any]) -> Labeller:
@@ -152,7 +155,7 @@ def default_backend() -> Backend:
     """
     try:
         import scenegrasp.grasps.labeller  # noqa: F401  (fail here, not in every worker)
-        from scenegrasp.objects.mesh_io import write_obj_models_model
+        from scenegrasp.objects.mesh_io import import_mesh, write_obj_models_model
         from scenegrasp.objects.procedural import generate_object, sample_parameters
     except ImportError as exc:
         raise ConfigError(
@@ -164,6 +167,7 @@ def default_backend() -> Backend:
         sample_parameters=sample_parameters,
         write_mesh=write_obj_models_model,
         make_labeller=make_dense_labeller,
+        import_mesh=import_mesh,
     )
 
 
@@ -186,6 +190,9 @@ class InstanceTask:
     distractor: bool
     label: bool
     meta: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+    source: str | None = None  # a user mesh file (objects.meshes); None: procedural
+    up_axis: str = "y"
+    repair: bool | str = True
 
     @property
     def mesh_relpath(self) -> str:
@@ -300,6 +307,57 @@ def plan_instances(objects: Mapping[str, Any], label_distractors: bool) -> list[
                         label=(not is_distractor) or label_distractors,
                     )
                 )
+    if objects.get("meshes") is not None:
+        tasks += _plan_user_meshes(objects["meshes"], tasks, base_seed, n_scales, distribution)
+    return tasks
+
+
+def _plan_user_meshes(
+    node: Mapping[str, Any],
+    planned: Sequence[InstanceTask],
+    base_seed: int,
+    n_scales: int,
+    distribution: str,
+) -> list[InstanceTask]:
+    """One task per mesh of ``objects.meshes`` (:mod:`scenegrasp.objects.mesh_sources`); ids
+    ``<category>_<split>_<file stem>``, indices after the procedural instances'."""
+    from scenegrasp.objects.mesh_sources import find_mesh_entries
+
+    repair = node.get("repair", True)
+    if repair not in (True, False, "winding", "manifold", "meshfix", "hull"):
+        raise ConfigError(f"objects.meshes.repair must be true, false, winding, manifold, "
+                          f"meshfix or hull, got {repair!r}")  # fmt: skip
+    taken = {t.instance_id for t in planned}
+    counts: dict[tuple[str, str], int] = {}
+    for t in planned:
+        counts[(t.category, t.split)] = counts.get((t.category, t.split), 0) + 1
+    tasks = []
+    for entry in find_mesh_entries(node):
+        iid, n = f"{entry.category}_{entry.split}_{entry.name}", 1
+        while iid in taken:
+            n += 1
+            iid = f"{entry.category}_{entry.split}_{entry.name}-{n}"
+        taken.add(iid)
+        index = counts.get((entry.category, entry.split), 0)
+        counts[(entry.category, entry.split)] = index + 1
+        seed = instance_seed(base_seed, iid)
+        if entry.scale is not None:
+            scales: tuple[float, ...] = (entry.scale,)
+        elif entry.scale_range is not None:
+            lo, hi = entry.scale_range
+            rng = np.random.default_rng([seed, SCALE_STREAM])
+            edges = np.linspace(lo, hi, n_scales + 1)
+            scales = tuple(
+                float(x) for x in edges[:-1] + rng.uniform(size=n_scales) * np.diff(edges)
+            )
+        else:
+            scales = instance_scales(entry.category, seed, n_scales, distribution)
+        cat = get_category(entry.category)
+        tasks.append(InstanceTask(
+            category=cat.name, synset=cat.synset, split=entry.split, index=index,
+            instance_id=iid, seed=seed, scales=scales, distractor=False, label=True,
+            source=str(entry.path), up_axis=entry.up_axis, repair=repair,
+        ))  # fmt: skip
     return tasks
 
 
@@ -312,9 +370,12 @@ def _node(cfg: DictConfig, key: str) -> Any:
 
 def hashed_config(cfg: DictConfig) -> dict[str, Any]:
     """The part of the config that decides the files (what the config hash is taken over)."""
+    objects = _node(cfg, "objects")
+    if isinstance(objects, dict) and objects.get("meshes") is None:
+        objects.pop("meshes", None)  # sets made before user meshes existed keep their hash
     return {
         "manifest_format_version": MANIFEST_FORMAT_VERSION,
-        "objects": _node(cfg, "objects"),
+        "objects": objects,
         "labeller": _node(cfg, "labeller"),
         "label_distractors": bool(cfg.get("label_distractors", False)),
     }
@@ -362,6 +423,7 @@ def _item_header(task: InstanceTask) -> dict[str, Any]:
         "seed": task.seed,
         "scales": list(task.scales),
         "labelled": task.label,
+        "source": task.source,
     }
 
 
@@ -419,6 +481,15 @@ def _build_shape(backend: Backend, task: InstanceTask, item: dict[str, Any]) -> 
     """
     failures: list[dict[str, Any]] = []
     item["build_failures"] = failures
+    if task.source is not None:
+        from scenegrasp.objects.mesh_io import import_mesh
+
+        importer: Callable[..., Any] = backend.import_mesh or import_mesh
+        canonical = importer(task.source, task.category, task.up_axis, None, task.repair,
+                             instance_id=task.instance_id)  # fmt: skip
+        report = canonical.repair.as_dict() if canonical.repair is not None else None
+        item.update(build_seed=task.seed, parameters={"source": task.source, "repair": report})
+        return canonical.mesh
     for attempt in range(BUILD_RETRIES + 1):
         seed = build_seed(task.seed, attempt)
         try:
