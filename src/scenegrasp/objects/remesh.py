@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import trimesh
@@ -44,12 +44,14 @@ __all__ = [
     "remesh",
     "repair_report",
     "surface_distance",
+    "timed",
     "winding_remesh",
 ]
 
 # the eight corners of a cube in the order point-cloud-utils' marching cubes wants
 _CUBE_CORNERS = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
                           [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]])  # fmt: skip
+_T = TypeVar("_T")
 _COARSE = 4  # coarse-pass step, in voxels: only voxels near the surface get an exact distance
 _OPEN_WINDING = 0.9  # a region away from the surface with a lower median is outside (open cup)
 
@@ -367,7 +369,7 @@ def repair_report(
                         faces_out=len(repaired.faces), seconds=float(seconds))  # fmt: skip
 
 
-def timed(fn: Callable[[], trimesh.Trimesh]) -> tuple[trimesh.Trimesh, float]:
+def timed(fn: Callable[[], _T]) -> tuple[_T, float]:
     """``fn()`` and its wall time in seconds."""
     start = time.perf_counter()
     out = fn()

@@ -17,6 +17,9 @@ breakage (:data:`BREAKAGES`) makes an open, multi-part or inconsistent copy of a
 The repaired copy is compared with the original: surface distance (fraction of the diagonal),
 volume and concavity, and, labelled at the original's scale, the graspable fraction and the
 per-point label agreement (each repaired point takes the label of its nearest original point).
+Each category also gets a row ``original, relabelled``: the intact original labelled again with
+another seed and compared the same way, the labeller's own noise and so the ceiling of the
+agreement a repair can reach.
 """
 
 from __future__ import annotations
@@ -42,10 +45,14 @@ __all__ = [
     "case_table",
     "run_bench_repair",
     "run_case",
+    "self_agreement",
     "summary_table",
 ]
 
 log = logging.getLogger(__name__)
+
+#: the method name of :func:`self_agreement`'s rows
+SELF = "original, relabelled"
 
 
 def _remove(mesh: trimesh.Trimesh, drop: np.ndarray) -> trimesh.Trimesh:
@@ -180,13 +187,30 @@ def run_case(
     return cases
 
 
+def self_agreement(
+    original: trimesh.Trimesh, category: str, scale: float, labeller: Any, seed: int = 0
+) -> RepairCase:
+    """The intact original labelled again with another seed, compared like a repair: the
+    labeller's own noise (point sampling, approach draws), the ceiling of label agreement."""
+    truth = _labels(labeller, original, scale, seed)
+    again, seconds = timed(functools.partial(_labels, labeller, original, scale, seed + 1))
+    _, nearest = cKDTree(truth.points).query(again.points)
+    return RepairCase(
+        category=category, breakage="none", method=SELF, ok=True, error="",
+        watertight_before=True, surface_distance=0.0, volume_ratio=1.0,
+        concavity_original=concavity(original), concavity=concavity(original),
+        graspable_original=truth.graspable_fraction, graspable=again.graspable_fraction,
+        label_agreement=float(np.mean(again.success == truth.success[nearest])), seconds=seconds,
+    )  # fmt: skip
+
+
 # --------------------------------------------------------------------------------------------
 # scenegrasp bench repair
 # --------------------------------------------------------------------------------------------
 
 
 def summary_table(cases: Sequence[RepairCase]) -> str:
-    """Markdown: one row per method over every case, against the issue's floors."""
+    """Markdown: one row per method over every case (and the labeller against itself)."""
     from scenegrasp.utils.markdown import markdown_table
 
     rows = []
@@ -261,6 +285,7 @@ def run_bench_repair(cfg: Any) -> list[Any]:
         lo, hi = category.scale_range
         scale = lo + float(cfg.scale_quantile) * (hi - lo)
         original = generate_object(category.name, int(cfg.seed))
+        cases.append(self_agreement(original, category.name, scale, labeller, int(cfg.seed)))
         for breakage in breakages:
             new = run_case(original, category.name, breakage, methods, scale, labeller,
                            seed=int(cfg.seed), config=remesh_cfg)  # fmt: skip

@@ -153,8 +153,9 @@ def test_bench_repair_writes_its_tables(tmp_path, monkeypatch):
             "remesh.voxel=0.015625", "remesh.min_wall=0.03", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     assert cli.main(argv) == 0
     summary = (tmp_path / "run" / "repair_summary.md").read_text()
-    assert "| winding | 1 / 1 |" in summary
-    [case] = json.loads((tmp_path / "run" / "repair_cases.json").read_text())
+    assert "| winding | 1 / 1 |" in summary and "| original, relabelled | 1 / 1 |" in summary
+    itself, case = json.loads((tmp_path / "run" / "repair_cases.json").read_text())
     assert case["category"] == "can" and case["ok"] and case["surface_distance"] < 0.01
+    assert itself["breakage"] == "none" and 0.5 < itself["label_agreement"] <= 1.0
     typo = [a if not a.startswith("breakages") else "breakages=[hole]" for a in argv]
     assert cli.main(typo) != 0
