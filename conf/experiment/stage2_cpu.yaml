@@ -8,8 +8,10 @@
 # The frames are resampled into a half-size virtual camera (data.camera: f / 2, 320x256, the
 # 640x480 view with 8 empty rows above and below), which gives ~4x the steps of 640x480 in the
 # same time; the checkpoint records that camera and the predictor resamples any image into it.
-# Time: max_time caps the run at 1 h 45 min (the recipe's 2 h less testing), max_epochs sets
-# the learning-rate decay. Resume a killed run with hydra.run.dir=<run folder>. The
+# Time: 1.0 s per step of 8 frames on 2 unshared cores (36 epochs of 125 steps ~ 1 h 30 min with
+# validation); max_time caps the run at 1 h 45 min (the recipe's 2 h less testing), max_epochs
+# sets the learning-rate decay. On a shared machine the cap ends it earlier (3,862 steps, 31
+# epochs: experiments/results/stage2_cpu/wall_clock.txt). Resume a killed run with hydra.run.dir=<run folder>. The
 # paper-quality run wants scene_net=paper trainer=gpu data.batch_size=64 data.camera=null
 # trainer.max_epochs=<many>.
 data:

@@ -1,20 +1,27 @@
 paths:
-  root_dir: /work/main
-  data_dir: /work/main/data
-  log_dir: /work/main/outputs
-  output_dir: /work/main/outputs/train_scenegrasp/stage2_cpu
+  root_dir: .
+  data_dir: ./data
+  log_dir: ./outputs
+  output_dir: outputs/train_scenegrasp/stage2_cpu
 data:
   _target_: scenegrasp.data.scene_data.SceneDataModule
-  root: /work/main/data/generated/scenes/default
+  root: data/generated/scenes/default
   train_split: train
   val_split: val
   test_split: test
   flavour: auto
   obj_models: null
-  embeddings_path: /work/main/data/generated/scenes/default/embeddings.npz
+  embeddings_path: data/generated/scenes/default/embeddings.npz
   batch_size: 8
   num_workers: 1
   max_frames: null
+  camera:
+    fx: 288.75
+    fy: 288.75
+    cx: 159.5
+    cy: 127.5
+    width: 320
+    height: 256
   seed: 0
   target:
     stride: 8
@@ -58,6 +65,10 @@ scene_net:
     num_classes: 7
     embedding_dim: 128
     rotation: 9d
+    pose_encoding: anchored
+    scale_encoding: class_prior
+    nocs_head: false
+    nocs_pose: rotation
     depth_scale: 0.255
     rgb_mean:
     - 0.485
@@ -70,19 +81,21 @@ scene_net:
     check_inputs: true
 loss:
   heatmap_weight: 100.0
+  heatmap_loss: mse
   embedding_weight: 0.1
-  pose_weight: 0.1
+  pose_weight: 10.0
   segmentation_weight: 1.0
   depth_weight: 1.0
   depth_beta: 1.0
   depth_min: 0.0
   ignore_index: -100
+  nocs_weight: 3.0
 trainer:
   _target_: lightning.pytorch.Trainer
-  default_root_dir: /work/main/outputs/train_scenegrasp/stage2_cpu
+  default_root_dir: outputs/train_scenegrasp/stage2_cpu
   accelerator: auto
   devices: 1
-  max_epochs: 8
+  max_epochs: 36
   min_epochs: 1
   precision: 32-true
   gradient_clip_val: null
@@ -92,11 +105,11 @@ trainer:
   deterministic: false
   benchmark: false
   enable_progress_bar: true
-  max_time: 00:01:20:00
+  max_time: 00:01:45:00
 logger:
   csv:
     _target_: scenegrasp.training.loggers.ResumableCSVLogger
-    save_dir: /work/main/outputs/train_scenegrasp/stage2_cpu
+    save_dir: outputs/train_scenegrasp/stage2_cpu
     name: csv
     version: ''
     prefix: ''
@@ -104,7 +117,7 @@ logger:
 callbacks:
   model_checkpoint:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
-    dirpath: /work/main/outputs/train_scenegrasp/stage2_cpu/checkpoints
+    dirpath: outputs/train_scenegrasp/stage2_cpu/checkpoints
     filename: epoch{epoch:03d}-step{step:06d}
     monitor: val/loss
     mode: min
@@ -118,16 +131,21 @@ callbacks:
   progress_bar:
     _target_: lightning.pytorch.callbacks.TQDMProgressBar
     refresh_rate: 10
+  checkpoint_on_signal:
+    _target_: scenegrasp.training.callbacks.CheckpointOnSignal
+    signals:
+    - SIGUSR2
 task_name: train_scenegrasp
 seed: 0
 ckpt_path: last
 init_from: null
 test: true
+optimized_metric: null
 model:
   _target_: scenegrasp.models.scene_module.SceneGraspModule
   optimizer:
     _target_: torch.optim.Adam
-    lr: 0.0006
+    lr: 0.001
     weight_decay: 0.0
   scheduler:
     _target_: scenegrasp.models.scene_module.WarmupPolynomialLR
@@ -139,7 +157,8 @@ model:
   scheduler_interval: step
   val_pose_map: true
   decode:
-    threshold: 0.5
+    threshold: 0.3
     min_distance: 10
     max_peaks: 50
-  shape_checkpoint: /work/main/outputs/train_shapegrasp/runs/2026-12-13_16-52-06_539665/checkpoints/epoch008-step001801.ckpt
+    centre_nms: 0.5
+  shape_checkpoint: <stage-1 ckpt>
