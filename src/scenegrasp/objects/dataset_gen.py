@@ -321,10 +321,11 @@ def _plan_user_meshes(
 ) -> list[InstanceTask]:
     """One task per mesh of ``objects.meshes`` (:mod:`scenegrasp.objects.mesh_sources`); ids
     ``<category>_<split>_<file stem>``, indices after the procedural instances'."""
+    from scenegrasp.objects.mesh_io import is_repair_mode
     from scenegrasp.objects.mesh_sources import find_mesh_entries
 
     repair = node.get("repair", True)
-    if repair not in (True, False, "winding", "manifold", "meshfix", "hull"):
+    if not is_repair_mode(repair):
         raise ConfigError(f"objects.meshes.repair must be true, false, winding, manifold, "
                           f"meshfix or hull, got {repair!r}")  # fmt: skip
     taken = {t.instance_id for t in planned}

@@ -52,6 +52,12 @@ RepairMode = bool | Literal["hull", "winding", "manifold", "meshfix"]
 _REPAIR_MODES = (True, False, "hull", "winding", "manifold", "meshfix")
 _REPAIR_HINT = "repair must be True, False, 'winding', 'manifold', 'meshfix' or 'hull'"
 
+
+def is_repair_mode(repair: object) -> bool:
+    """Whether ``repair`` is one of :data:`RepairMode` (``1`` is not ``True``)."""
+    return any(repair is m or (isinstance(m, str) and repair == m) for m in _REPAIR_MODES)
+
+
 # Relative mismatch between a REAL model's mesh bbox diagonal and the norm of its .txt bbox
 # dimensions above which a warning is logged (the NOCS maps are defined with the .txt norm).
 REAL_BBOX_MISMATCH_TOL = 1e-2
@@ -295,7 +301,7 @@ def _repair(
         if len(mesh.faces) == 0:
             raise MeshError(f"{name}: mesh has no faces")
         return mesh, None
-    if not any(repair is m or (isinstance(m, str) and repair == m) for m in _REPAIR_MODES):
+    if not is_repair_mode(repair):
         raise ValueError(f"{_REPAIR_HINT}, got {repair!r}")
     start = time.perf_counter()
     try:
@@ -381,7 +387,7 @@ def import_mesh(
         rotation = axis_rotation(up_axis, front_axis)
     except ValueError as exc:
         raise MeshInputError(f"{path}: {exc}") from None
-    if not any(repair is m or (isinstance(m, str) and repair == m) for m in _REPAIR_MODES):
+    if not is_repair_mode(repair):
         raise MeshInputError(f"{path}: {_REPAIR_HINT}, got {repair!r}")
     mesh = load_mesh(path)
     try:

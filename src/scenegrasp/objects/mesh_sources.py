@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from scenegrasp.config import ConfigError
-from scenegrasp.objects.categories import get_category
+from scenegrasp.objects.categories import CATEGORIES, get_category
 
 __all__ = ["LAYOUTS", "MeshEntry", "find_mesh_entries"]
 
@@ -168,7 +168,7 @@ def _nocs_entries(root: Path) -> list[MeshEntry]:
         if nocs_split not in _NOCS_SPLITS:
             continue
         for record in models.instances(nocs_split):
-            if record.category not in {"bottle", "bowl", "camera", "can", "laptop", "mug"}:
+            if record.category not in CATEGORIES:  # distractors are not instances
                 continue
             scale = None
             if record.is_real:
