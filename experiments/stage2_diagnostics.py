@@ -23,10 +23,13 @@ COLUMNS = (
     ("{src}_rot_sym_deg", "rot. sym. (deg)", "{:.1f}"),
     ("{src}_rot_nonsym_deg", "rot. non-sym. (deg)", "{:.1f}"),
     ("{src}_scale_rel", "scale rel. err.", "{:.3f}"),
+    ("{src}_class_acc", "class acc.", "{:.2f}"),
+    ("{src}_embedding_l1", "embedding L1", "{:.4f}"),
 )
 TAIL = (
     ("det_recall", "det. recall", "{:.2f}"),
     ("det_precision", "det. precision", "{:.2f}"),
+    ("det_class_recall", "det. recall, right class", "{:.2f}"),
     ("iou25", "val IoU25 (cubes)", "{:.1f}"),
     ("10deg10cm", "val 10°10cm", "{:.1f}"),
 )

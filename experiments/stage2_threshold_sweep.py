@@ -3,7 +3,8 @@ on a split of its run's data (one forward pass per batch, every threshold decode
 
     python experiments/stage2_threshold_sweep.py <run folder> [checkpoint] [split]
 
-Prints a Markdown table: threshold, recall, precision, decoded peaks per frame. The decoding is
+Prints a Markdown table: threshold, recall, precision, recall with the right class, decoded
+peaks per frame, then the class and embedding figures at the GT centres. The decoding is
 the real one (``decode_batch`` with the run's ``model.decode`` settings and anchor), the
 matching that of the validation diagnostics (:class:`SceneDiagnostics`).
 """
@@ -52,12 +53,24 @@ def main(run: Path, checkpoint: str = "last.ckpt", split: str = "val") -> None:
             diag.update(outputs, batch, dets, anchor)
             peaks[t] += sum(len(d) for d in dets)
     print(f"{run} ({checkpoint}), split {split}, {frames} frames\n")
-    print("| threshold | recall | precision | peaks per frame |")
-    print("|---|---|---|---|")
+    print("| threshold | recall | precision | recall, right class | peaks per frame |")
+    print("|---|---|---|---|---|")
     for t, diag in diags.items():
         r = diag.compute()
         print(f"| {t} | {r['det_recall']:.3f} | {r['det_precision']:.3f} | "
-              f"{peaks[t] / max(frames, 1):.2f} |")  # fmt: skip
+              f"{r['det_class_recall']:.3f} | {peaks[t] / max(frames, 1):.2f} |")  # fmt: skip
+    print(
+        "\nat the GT centres: "
+        + ", ".join(
+            f"{k} {r.get(k, float('nan')):.4f}"
+            for k in (
+                "gtcell_class_acc",
+                "const_class_acc",
+                "gtcell_embedding_l1",
+                "const_embedding_l1",
+            )
+        )
+    )
 
 
 if __name__ == "__main__":

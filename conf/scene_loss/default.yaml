@@ -8,6 +8,7 @@ heatmap_loss: mse            # mse (paper: on the sigmoid) | focal (CenterNet, o
 embedding_weight: 0.1
 pose_weight: 10.0            # paper 0.1; x100: the pose term must reach the shared trunk (README, stage 2)
 segmentation_weight: 1.0
+segmentation_balance: pixel  # pixel (paper: mean over pixels) | class (mean over the classes present)
 depth_weight: 1.0
 depth_beta: 1.0              # smooth-L1 transition (m)
 depth_min: 0.0               # depth pixels with target > this count

@@ -291,6 +291,21 @@ class SceneTargetDataset(Dataset):
                     scales.append(float(inst.scale))
         return np.asarray(classes, dtype=np.int64), np.asarray(scales, dtype=np.float64)
 
+    def instance_embeddings(self, max_frames: int = 64) -> np.ndarray:
+        """(N, E) the stage-1 embeddings of the objects (classes 1..6) of up to ``max_frames``
+        frames spread evenly over the dataset, one row per appearance; (0, 0) without
+        embeddings (for the network's mean-embedding start)."""
+        if self.embeddings is None:
+            return np.zeros((0, 0), dtype=np.float32)
+        n = len(self.frames)
+        picks = np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(int))
+        codes = [self.embeddings[inst.model_id] for i in picks
+                 for inst in self.frames[int(i)].instances
+                 if inst.class_id > 0 and inst.model_id in self.embeddings]  # fmt: skip
+        if not codes:
+            return np.zeros((0, 0), dtype=np.float32)
+        return np.stack(codes).astype(np.float32)
+
     def set_epoch(self, epoch: int) -> None:
         """Epoch used by integer keys ``dataset[i]``."""
         self.epoch = _check_seed(epoch, "epoch")

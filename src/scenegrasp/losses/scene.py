@@ -50,6 +50,7 @@ from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_
 __all__ = [
     "HEATMAP_LOSSES",
     "LOSS_TERMS",
+    "SEGMENTATION_BALANCES",
     "SceneLossConfig",
     "depth_loss",
     "encode_pose_target",
@@ -62,6 +63,9 @@ __all__ = [
     "scene_loss",
     "segmentation_loss",
 ]
+
+#: The reductions of the segmentation cross-entropy :class:`SceneLossConfig` offers.
+SEGMENTATION_BALANCES = ("pixel", "class")
 
 #: The heatmap terms :class:`SceneLossConfig` offers.
 HEATMAP_LOSSES = ("mse", "focal")
@@ -81,6 +85,9 @@ class SceneLossConfig:
         embedding_weight: of the embedding masked L1 (``embedding_mask``).
         pose_weight: of the pose masked L1 (``field_mask``).
         segmentation_weight: of the segmentation cross-entropy.
+        segmentation_balance: ``"pixel"`` (the paper's mean over pixels, which background
+            dominates) or ``"class"`` (the mean over the classes present in the batch of each
+            class's pixel-mean cross-entropy: every class, background included, weighs the same).
         depth_weight: of the depth smooth-L1.
         depth_beta: smooth-L1 transition point (m).
         depth_min: depth targets above this (m) count (0: every pixel with a reading).
@@ -94,6 +101,7 @@ class SceneLossConfig:
     embedding_weight: float = 0.1
     pose_weight: float = 0.1
     segmentation_weight: float = 1.0
+    segmentation_balance: str = "pixel"
     depth_weight: float = 1.0
     depth_beta: float = 1.0
     depth_min: float = 0.0
@@ -110,6 +118,11 @@ class SceneLossConfig:
         if self.heatmap_loss not in HEATMAP_LOSSES:
             raise ValueError(
                 f"loss.heatmap_loss must be one of {HEATMAP_LOSSES}, got {self.heatmap_loss!r}"
+            )
+        if self.segmentation_balance not in SEGMENTATION_BALANCES:
+            raise ValueError(
+                f"loss.segmentation_balance must be one of {SEGMENTATION_BALANCES}, "
+                f"got {self.segmentation_balance!r}"
             )
         if not float(self.depth_beta) > 0:
             raise ValueError(f"loss.depth_beta must be > 0, got {self.depth_beta!r}")
@@ -162,15 +175,28 @@ def heatmap_focal_loss(logits: Tensor, target: Tensor, alpha: float = 2.0,
     return -total / positive.sum().to(logits.dtype).clamp_min(1.0)
 
 
-def segmentation_loss(logits: Tensor, labels: Tensor, ignore_index: int = -100) -> Tensor:
-    """Cross-entropy of (B, K, H, W) logits against (B, H, W) int64 class ids (pixel mean).
+def segmentation_loss(logits: Tensor, labels: Tensor, ignore_index: int = -100,
+                      balance: str = "pixel") -> Tensor:  # fmt: skip
+    """Cross-entropy of (B, K, H, W) logits against (B, H, W) int64 class ids.
 
-    0 when every pixel is ``ignore_index``.
+    ``balance="pixel"``: the mean over pixels. ``"class"``: the mean over the classes present of
+    each class's pixel mean, so that objects (a few % of the pixels) are not outweighed by the
+    background. 0 when every pixel is ``ignore_index``.
     """
     valid = labels != ignore_index
     if not bool(valid.any()):
         return logits.sum() * 0.0
-    return F.cross_entropy(logits, labels.long(), ignore_index=ignore_index)
+    if balance == "pixel":
+        return F.cross_entropy(logits, labels.long(), ignore_index=ignore_index)
+    per_pixel = F.cross_entropy(logits, labels.long(), ignore_index=ignore_index,
+                                reduction="none")[valid]  # fmt: skip
+    classes = labels[valid].long()
+    sums = torch.zeros(logits.shape[1], dtype=per_pixel.dtype, device=logits.device)
+    counts = torch.zeros_like(sums)
+    sums.index_add_(0, classes, per_pixel)
+    counts.index_add_(0, classes, torch.ones_like(per_pixel))
+    present = counts > 0
+    return (sums[present] / counts[present]).mean()
 
 
 def nocs_loss(outputs: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> Tensor:
@@ -314,7 +340,12 @@ def scene_loss(
         ),
         "loss_pose": cfg.pose_weight * _pair_l1(pred, target),
         "loss_segmentation": cfg.segmentation_weight
-        * segmentation_loss(outputs["segmentation"], batch["segmentation"], cfg.ignore_index),
+        * segmentation_loss(
+            outputs["segmentation"],
+            batch["segmentation"],
+            cfg.ignore_index,
+            cfg.segmentation_balance,
+        ),
         "loss_depth": cfg.depth_weight
         * depth_loss(outputs["depth"], batch["depth_target"], cfg.depth_beta, cfg.depth_min),
         "loss_nocs": cfg.nocs_weight * nocs_loss(outputs, batch),

@@ -17,6 +17,18 @@ Each is the median over instances of: translation error along x, y and z (cm), r
 symmetric and non-symmetric objects, and relative scale error ``|s - s_gt| / s_gt``.
 ``det_recall`` is the fraction of instances with a matched peak, ``det_precision`` the fraction
 of decoded peaks matched to an instance (both at ``match_px``).
+
+The class, which the tables match on: ``gtcell_class_acc`` is the share of instances whose
+segmentation window at their own centre pixel (the decoder's rule, radius ``class_window``)
+gives their class, ``peak_class_acc`` the share of matched peaks decoded with the right class,
+``const_class_acc`` the share of the most frequent class (always guessing it), and
+``det_class_recall`` the share of instances found by a peak of their class: the ceiling of
+every Table I recall.
+
+The shape code: ``gtcell_embedding_l1`` is the mean absolute error of the embedding read at the
+instance's centre cell against its stage-1 target (instances whose cell has one), and
+``const_embedding_l1`` that of the per-class mean target of the same instances (the best
+class-only guess, again fitted on what it scores).
 """
 
 from __future__ import annotations
@@ -29,7 +41,12 @@ import torch
 from torch import Tensor
 
 from scenegrasp.evaluation.pose import gt_symmetric, rotation_error_deg
-from scenegrasp.models.scene_net.decode import CELL_STRIDE, Detections, pose_from_channels
+from scenegrasp.models.scene_net.decode import (
+    CELL_STRIDE,
+    Detections,
+    pose_from_channels,
+    window_class,
+)
 from scenegrasp.models.scene_net.pose_anchor import PoseAnchor
 
 __all__ = ["POSE_DIAGNOSTIC_KEYS", "SceneDiagnostics"]
@@ -51,13 +68,15 @@ class SceneDiagnostics:
         representation: the network's rotation channels.
         match_px: a decoded peak within this many pixels of an instance's centre finds it.
         stride: pixels per pose cell.
+        class_window: the decoder's class window radius (pixels).
     """
 
     def __init__(self, representation: str = "9d", match_px: float = 10.0,
-                 stride: int = CELL_STRIDE) -> None:  # fmt: skip
+                 stride: int = CELL_STRIDE, class_window: int = 2) -> None:  # fmt: skip
         self.representation = representation
         self.match_px = float(match_px)
         self.stride = int(stride)
+        self.class_window = int(class_window)
         self.reset()
 
     def reset(self) -> None:
@@ -65,6 +84,9 @@ class SceneDiagnostics:
         self._cell: list[dict[str, np.ndarray]] = []
         self._peak: list[dict[str, np.ndarray]] = []
         self._found: list[np.ndarray] = []
+        self._cell_class: list[np.ndarray] = []
+        self._peak_class: list[np.ndarray] = []
+        self._embedding: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._n_peaks = 0
         self._n_peaks_matched = 0
 
@@ -109,6 +131,15 @@ class SceneDiagnostics:
         peak = _as_numpy(*(torch.full((len(b_idx), *s), float("nan"), dtype=torch.float64)
                            for s in ((3, 3), (3,), ())))  # fmt: skip
         found = np.zeros(len(b_idx), dtype=bool)
+        peak_class = np.zeros(len(b_idx), dtype=np.int64)
+        self._cell_class.append(self._centre_classes(outputs["segmentation"], b_idx, centre))
+        if "embedding" in outputs and "embedding" in batch and "embedding_mask" in batch:
+            cells = (b_idx.to(pose_map.device), cell_v, cell_u)
+            has = batch["embedding_mask"].bool().to(pose_map.device)[cells]
+            pred = outputs["embedding"].detach().permute(0, 2, 3, 1)[cells][has]
+            target = batch["embedding"].permute(0, 2, 3, 1).to(pose_map.device)[cells][has]
+            self._embedding.append((gt_class[has].cpu().numpy(), pred.double().cpu().numpy(),
+                                    target.double().cpu().numpy()))  # fmt: skip
         rows = b_idx.cpu().numpy()
         centres = centre.cpu().numpy()
         for b, det in enumerate(detections):
@@ -133,13 +164,29 @@ class SceneDiagnostics:
                 peak["rotation"][row] = d.rotation[k].double().numpy()
                 peak["translation"][row] = d.translation[k].double().numpy()
                 peak["scale"][row] = float(d.scale[k])
+                peak_class[row] = int(d.class_id[k])
             self._n_peaks_matched += len(used_peak)
         self._peak.append(peak)
         self._found.append(found)
+        self._peak_class.append(peak_class)
+
+    def _centre_classes(self, segmentation: Tensor, b_idx: Tensor, centre: Tensor) -> np.ndarray:
+        """(N,) the decoder's window class at each instance's rounded centre pixel."""
+        seg = segmentation.detach()
+        height, width = seg.shape[-2:]
+        v = centre[:, 1].round().long().clamp(0, height - 1).to(seg.device)
+        u = centre[:, 0].round().long().clamp(0, width - 1).to(seg.device)
+        out = np.zeros(len(b_idx), dtype=np.int64)
+        for b in torch.unique(b_idx).tolist():
+            rows = (b_idx == b).nonzero(as_tuple=True)[0].to(seg.device)
+            classes = window_class(seg[b], v[rows], u[rows], self.class_window)
+            out[rows.cpu().numpy()] = classes.cpu().numpy()
+        return out
 
     def compute(self) -> dict[str, float]:
         """``{source}_{key}`` medians (``gtcell``, ``peak``, ``const``), ``det_recall``,
-        ``det_precision`` and ``num_instances``; NaN where a group is empty."""
+        ``det_precision``, the class figures and ``num_instances``; NaN where a group is
+        empty."""
         if not self._gt:
             return {}
         gt = {k: np.concatenate([g[k] for g in self._gt]) for k in self._gt[0]}
@@ -154,11 +201,42 @@ class SceneDiagnostics:
                                  ("const", _constant_guess(gt), np.ones(len(found), bool))):  # fmt: skip
             result.update(_medians(name, pred, gt, symmetric, rows))
         result["det_recall"] = float(found.mean())
+        result.update(_class_accuracy(gt["class_id"], np.concatenate(self._cell_class),
+                                      np.concatenate(self._peak_class), found))  # fmt: skip
+        if self._embedding:
+            result.update(_embedding_errors(*(np.concatenate(parts)
+                                              for parts in zip(*self._embedding, strict=True))))  # fmt: skip
         result["det_precision"] = (
             self._n_peaks_matched / self._n_peaks if self._n_peaks else float("nan")
         )
         result["num_instances"] = float(len(found))
         return result
+
+
+def _class_accuracy(gt_class: np.ndarray, cell_class: np.ndarray, peak_class: np.ndarray,
+                    found: np.ndarray) -> dict[str, float]:  # fmt: skip
+    """The class figures of the module docstring, from (N,) class ids (``peak_class`` is read
+    where ``found``)."""
+    right_peak = found & (peak_class == gt_class)
+    counts = np.bincount(gt_class)
+    return {
+        "gtcell_class_acc": float(np.mean(cell_class == gt_class)),
+        "peak_class_acc": float(right_peak.sum() / found.sum()) if found.any() else float("nan"),
+        "const_class_acc": float(counts.max() / len(gt_class)),
+        "det_class_recall": float(right_peak.mean()),
+    }
+
+
+def _embedding_errors(classes: np.ndarray, pred: np.ndarray,
+                      target: np.ndarray) -> dict[str, float]:  # fmt: skip
+    """The embedding figures of the module docstring, from (N,) classes and (N, E) codes."""
+    if len(classes) == 0:
+        return {"gtcell_embedding_l1": float("nan"), "const_embedding_l1": float("nan")}
+    class_mean = np.empty_like(target)
+    for c in np.unique(classes):
+        class_mean[classes == c] = target[classes == c].mean(axis=0)
+    return {"gtcell_embedding_l1": float(np.abs(pred - target).mean()),
+            "const_embedding_l1": float(np.abs(class_mean - target).mean())}  # fmt: skip
 
 
 def _as_numpy(rotation: Tensor, translation: Tensor, scale: Tensor) -> dict[str, np.ndarray]:

@@ -13,7 +13,8 @@
   cube of diagonal ``scale`` (so IoU is approximate; the deg/cm pose metrics are exact);
   always, the diagnostics of :class:`~scenegrasp.metrics.scene_diagnostics.SceneDiagnostics`
   (median pose errors at the GT cells and at the decoded peaks beside a constant guess,
-  detection recall and precision at 10 px) as ``<split>/gtcell_t_z_cm``, ``<split>/det_recall``...;
+  detection recall and precision at 10 px, class accuracy at the GT centres and the peaks) as
+  ``<split>/gtcell_t_z_cm``, ``<split>/det_recall``, ``<split>/det_class_recall``...;
 * ``configure_optimizers``: optimiser and scheduler from plain ``_target_`` mappings (as
   stage 1); :class:`WarmupPolynomialLR` (linear warm-up, then ``(1 - p)^power``) gets its
   ``total_steps`` (``null``) from the trainer and ``warmup_epochs`` turned into steps.
@@ -50,7 +51,11 @@ from scenegrasp.evaluation.predictions import FramePrediction, PredictedObject
 from scenegrasp.losses.scene import SceneLossConfig, scene_loss
 from scenegrasp.metrics.scene_diagnostics import SceneDiagnostics
 from scenegrasp.models.scene_net.decode import Detections, decode_batch
-from scenegrasp.models.scene_net.network import SceneGraspNet, SceneGraspNetConfig
+from scenegrasp.models.scene_net.network import (
+    SceneGraspNet,
+    SceneGraspNetConfig,
+    add_embedding_mean,
+)
 from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
     _factory_spec,
@@ -249,8 +254,10 @@ class SceneGraspModule(pl.LightningModule):
         )
         self.net = SceneGraspNet(self.model_config)
         #: pose errors at the GT cells / decoded peaks / a constant guess, detection recall
+        window = int(self.hparams["decode"].get("class_window", 2))
         self._diagnostics = {
-            split: SceneDiagnostics(self.model_config.rotation) for split in ("val", "test")
+            split: SceneDiagnostics(self.model_config.rotation, class_window=window)
+            for split in ("val", "test")
         }
         self.val_pose = PoseMAP() if val_pose_map else None
         self.test_pose = PoseMAP() if val_pose_map else None
@@ -326,10 +333,11 @@ class SceneGraspModule(pl.LightningModule):
         metric.reset()
 
     def on_fit_start(self) -> None:
-        if not self.net.uses_scale_prior or self.net.scale_prior_fitted:
-            return  # absolute scales, or resumed / initialised from a checkpoint
         datamodule = getattr(self.trainer, "datamodule", None)
         dataset = getattr(datamodule, "datasets", {}).get("train")
+        self._fit_embedding_mean(dataset)
+        if not self.net.uses_scale_prior or self.net.scale_prior_fitted:
+            return  # absolute scales, or resumed / initialised from a checkpoint
         if dataset is None or not hasattr(dataset, "instance_scales"):
             raise RuntimeError(
                 "the class_prior scale encoding is fitted on the SceneDataModule's training "
@@ -340,6 +348,17 @@ class SceneGraspModule(pl.LightningModule):
         self.net.fit_scale_prior(torch.from_numpy(classes), torch.from_numpy(scales))
         log.info("scale prior per class (m, median of %d training objects): %s", len(scales),
                  [round(float(v), 3) for v in self.net.scale_prior])  # fmt: skip
+
+    def _fit_embedding_mean(self, dataset: Any) -> None:
+        """The embedding channels' origin, from the training split (a fresh network only)."""
+        if self.net.embedding_mean_fitted or not hasattr(dataset, "instance_embeddings"):
+            return
+        codes = dataset.instance_embeddings()
+        if codes.shape[0] == 0 or codes.shape[1] != self.model_config.embedding_dim:
+            return  # no embedding targets: the embedding loss is 0 and the mean stays 0
+        self.net.fit_embedding_mean(torch.from_numpy(codes))
+        log.info("embedding mean fitted on %d training objects (mean |code| %.4f)", len(codes),
+                 float(self.net.embedding_mean.abs().mean()))  # fmt: skip
 
     def on_validation_epoch_end(self) -> None:
         self._log_pose("val")
@@ -519,6 +538,7 @@ def _load_net_state(net: SceneGraspNet, ckpt: Mapping[str, Any], source: str) ->
         raise CheckpointError(
             f"{source} holds no SceneGrasp-Net weights (no '{NET_PREFIX}*' tensors)"
         )
+    add_embedding_mean(state, net.config.embedding_dim)
     problems = _tensor_problems(net, state)
     if problems:
         try:

@@ -412,3 +412,30 @@ def test_load_embeddings_missing_or_unreadable_file(tmp_path):
     (tmp_path / "text.npz").write_text("not an archive")
     with pytest.raises(ValueError, match=r"text\.npz is not a readable \.npz"):
         load_embeddings(tmp_path / "text.npz")
+
+
+def test_instance_embeddings_are_the_training_objects_codes_and_fit_the_network_mean():
+    from types import SimpleNamespace
+
+    from scenegrasp.models.scene_module import SceneGraspModule
+
+    def frame(*objects: tuple[int, str]) -> SimpleNamespace:
+        return SimpleNamespace(instances=[SimpleNamespace(class_id=c, model_id=m)
+                                          for c, m in objects])  # fmt: skip
+
+    codes = {"mug_a": np.full(4, 1.0, np.float32), "can_b": np.full(4, 3.0, np.float32),
+             "mug_test": np.full(4, 50.0, np.float32)}  # fmt: skip
+    frames = [frame((6, "mug_a"), (4, "can_b")), frame((6, "mug_a"), (0, "distractor_c"))]
+    dataset = SceneTargetDataset(frames, codes)
+    got = dataset.instance_embeddings()
+    # one row per appearance of an object of classes 1..6; no test instance, no distractor
+    assert got.shape == (3, 4) and np.allclose(got.mean(0), 5.0 / 3.0)
+    assert SceneTargetDataset(frames, None).instance_embeddings().shape == (0, 0)
+
+    module = SceneGraspModule(net_config={"embedding_dim": 4})
+    module._fit_embedding_mean(dataset)
+    assert module.net.embedding_mean_fitted
+    assert torch.allclose(module.net.embedding_mean, torch.full((4,), 5.0 / 3.0))
+    module.net.embedding_mean.fill_(0.5)
+    module._fit_embedding_mean(dataset)  # fitted already (resumed, or init_from): kept
+    assert torch.allclose(module.net.embedding_mean, torch.full((4,), 0.5))

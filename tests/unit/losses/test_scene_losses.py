@@ -230,3 +230,47 @@ def test_focal_is_selected_by_the_config_and_reads_the_logits(gen):
     assert terms["loss_heatmap"].item() == pytest.approx(expected.item(), rel=1e-6)
     with pytest.raises(ValueError, match="heatmap_loss"):
         SceneLossConfig(heatmap_loss="l2")
+
+
+def _slow_class_balanced_ce(logits: torch.Tensor, labels: torch.Tensor) -> float:
+    per_class: dict[int, list[float]] = {}
+    for b in range(labels.shape[0]):
+        for i in range(labels.shape[1]):
+            for j in range(labels.shape[2]):
+                c = int(labels[b, i, j])
+                if c == -100:
+                    continue
+                log_p = torch.log_softmax(logits[b, :, i, j], dim=0)[c]
+                per_class.setdefault(c, []).append(-float(log_p))
+    return sum(sum(v) / len(v) for v in per_class.values()) / len(per_class)
+
+
+def test_class_balanced_segmentation_matches_a_slow_loop_and_ignores_background_area(gen):
+    logits = torch.randn(B, 7, H, W, generator=gen, dtype=torch.float64)
+    labels = torch.zeros(B, H, W, dtype=torch.long)
+    labels[0, 2:5, 3:6] = 2  # a small bowl
+    labels[1, 8:10, 1:3] = 5  # a small laptop
+    labels[1, 0, 0] = -100
+    got = segmentation_loss(logits, labels, balance="class").item()
+    assert got == pytest.approx(_slow_class_balanced_ce(logits, labels), rel=1e-9)
+    # background pixels each cost the same: more of them leave the balanced loss unchanged,
+    # while the pixel mean moves towards the background's cost
+    uniform = torch.zeros(B, 7, H, W, dtype=torch.float64)
+    uniform[:, 0] = 3.0
+    small = segmentation_loss(uniform, labels, balance="class").item()
+    wide = torch.cat((uniform, uniform), dim=-1)
+    wide_labels = torch.cat((labels, torch.zeros_like(labels)), dim=-1)
+    assert segmentation_loss(wide, wide_labels, balance="class").item() == pytest.approx(small)
+    assert segmentation_loss(wide, wide_labels).item() < segmentation_loss(uniform, labels).item()
+    assert segmentation_loss(logits, torch.full_like(labels, -100), balance="class").item() == 0.0
+
+
+def test_segmentation_balance_is_selected_by_the_config(gen):
+    batch, out = _batch(gen), _outputs(gen)
+    pixel = scene_loss(out, batch, SceneLossConfig())["loss_segmentation"].item()
+    balanced = scene_loss(out, batch, SceneLossConfig(segmentation_balance="class"))
+    expected = segmentation_loss(out["segmentation"], batch["segmentation"], balance="class")
+    assert balanced["loss_segmentation"].item() == pytest.approx(expected.item(), rel=1e-6)
+    assert balanced["loss_segmentation"].item() != pytest.approx(pixel)
+    with pytest.raises(ValueError, match="segmentation_balance"):
+        SceneLossConfig(segmentation_balance="objects")

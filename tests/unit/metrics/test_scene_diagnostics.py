@@ -35,7 +35,7 @@ def _batch_and_outputs():
     batch = {"gt_valid": torch.tensor([[True, True]]), "gt_centre_px": centres,
              "gt_class_id": classes, "gt_rotation_raw": rotations, "gt_translation": translations,
              "gt_scale": scales, "gt_handle_visible": torch.tensor([[-1, -1]], dtype=torch.int8)}  # fmt: skip
-    return batch, {"pose": pose}
+    return batch, {"pose": pose, "segmentation": torch.zeros(1, 7, H, W)}
 
 
 def _detections(translation_offset: float, n_extra: int = 0) -> Detections:
@@ -77,3 +77,56 @@ def test_a_peak_too_far_away_finds_nothing():
     assert math.isnan(got["peak_t_x_cm"])
     diag.reset()
     assert diag.compute() == {}
+
+
+def test_class_figures_read_the_segmentation_window_and_the_peaks():
+    batch, outputs = _batch_and_outputs()
+    seg = torch.zeros(1, 7, H, W)
+    seg[0, 3] = 1.0  # a camera everywhere ...
+    seg[0, 4, 18:23, 34:39] = 5.0  # ... but a can in the bottle's 5x5 window
+    outputs["segmentation"] = seg
+    dets = _detections(0.0)
+    dets.class_id = torch.tensor([3, 6])  # the camera right, the bottle decoded as a mug
+    diag = SceneDiagnostics(class_window=2)
+    diag.update(outputs, batch, [dets], anchor=None)
+    got = diag.compute()
+    assert got["gtcell_class_acc"] == pytest.approx(0.5)
+    assert got["peak_class_acc"] == pytest.approx(0.5)
+    assert got["det_class_recall"] == pytest.approx(0.5)
+    assert got["const_class_acc"] == pytest.approx(0.5)
+    # one pixel window off the can patch: the bottle's centre pixel alone still reads a can
+    diag = SceneDiagnostics(class_window=0)
+    seg[0, 1, 20, 36] = 9.0  # its very centre pixel says bottle
+    diag.update(outputs, batch, [_detections(0.0)], anchor=None)
+    got = diag.compute()
+    assert got["gtcell_class_acc"] == 1.0 and got["det_class_recall"] == 1.0
+
+
+def test_embedding_errors_beside_the_class_mean_guess():
+    batch, outputs = _batch_and_outputs()
+    e = 4
+    target = torch.zeros(1, e, H // S, W // S)
+    mask = torch.zeros(1, H // S, W // S, dtype=torch.bool)
+    pred = torch.zeros_like(target)
+    for m, code in enumerate((1.0, 3.0)):
+        u, v = batch["gt_centre_px"][0, m].long().tolist()
+        target[0, :, v // S, u // S] = code
+        pred[0, :, v // S, u // S] = code + 0.5
+        mask[0, v // S, u // S] = True
+    batch.update(embedding=target, embedding_mask=mask)
+    outputs["embedding"] = pred
+    diag = SceneDiagnostics()
+    diag.update(outputs, batch, [_detections(0.0)], anchor=None)
+    got = diag.compute()
+    assert got["gtcell_embedding_l1"] == pytest.approx(0.5)
+    assert got["const_embedding_l1"] == pytest.approx(0.0)  # one instance per class
+    # a second bottle with another code: the class mean is off by 1 for both bottles
+    batch2, outputs2 = _batch_and_outputs()
+    batch2["gt_class_id"] = torch.tensor([[1, 1]])
+    batch2.update(embedding=target, embedding_mask=mask)
+    outputs2["embedding"] = target.clone()
+    diag = SceneDiagnostics()
+    diag.update(outputs2, batch2, [_detections(0.0)], anchor=None)
+    got = diag.compute()
+    assert got["gtcell_embedding_l1"] == pytest.approx(0.0)
+    assert got["const_embedding_l1"] == pytest.approx(1.0)

@@ -382,3 +382,41 @@ def test_split_pose_reads_the_channel_layout(rotation):
     assert torch.equal(parts.scale, pose[..., r + 3])
     with pytest.raises(ValueError, match=f"{r + 4}"):
         split_pose(torch.randn(5, r + 3), rotation)
+
+
+# --------------------------------------------------------------------------------------------
+# The embedding's origin
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("preset", ["paper", "fast"])
+def test_a_fresh_network_predicts_the_fitted_mean_embedding(preset):
+    net = _tiny(preset)  # train mode: the first step's batch statistics
+    assert not net.embedding_mean_fitted
+    codes = 0.05 * torch.randn(40, 16, generator=torch.Generator().manual_seed(1)) + 0.2
+    net.fit_embedding_mean(codes)
+    assert net.embedding_mean_fitted and int(net.embedding_mean_count) == 40
+    with torch.no_grad():
+        embedding = net(*_inputs())["embedding"]
+    # every cell starts at the mean code, with a residual far below the codes' own spread
+    residual = embedding - codes.mean(0).view(1, -1, 1, 1)
+    assert residual.abs().mean() < 0.2 * codes.std(0).mean()
+    assert residual.abs().max() < codes.std(0).mean()
+    with pytest.raises(ValueError, match=r"\(N, 16\)"):
+        net.fit_embedding_mean(torch.zeros(3, 8))
+    with pytest.raises(ValueError, match="N > 0"):
+        net.fit_embedding_mean(torch.zeros(0, 16))
+
+
+def test_a_checkpoint_without_the_embedding_mean_loads_as_it_computed():
+    net = _tiny("fast").eval()
+    old = {k: v for k, v in net.state_dict().items() if not k.startswith("embedding_mean")}
+    reloaded = _tiny("fast")
+    reloaded.fit_embedding_mean(torch.ones(4, 16))  # whatever it held is replaced
+    reloaded.load_state_dict(old, strict=True)
+    reloaded.eval()
+    assert reloaded.embedding_mean_fitted  # an old network is not refitted when fine-tuned
+    assert torch.equal(reloaded.embedding_mean, torch.zeros(16))
+    with torch.no_grad():
+        a, b = net(*_inputs())["embedding"], reloaded(*_inputs())["embedding"]
+    assert torch.allclose(a, b)

@@ -214,7 +214,8 @@ def test_warmup_polynomial_schedule():
 @pytest.mark.slow
 def test_stage2_memorises_a_few_frames(scene_root, tmp_path):
     """Catches "does not learn": trained and validated on the same 4 tiny frames, the decoded
-    peaks find every object with rotation < 5 deg and translation < 3 cm (median)."""
+    peaks find every object, of its class, with rotation < 5 deg and translation < 3 cm
+    (median)."""
     run_dir = tmp_path / "memorise"
     summary = train_scenegrasp(_cfg(
         run_dir, scene_root, "data.val_split=train", "trainer.max_epochs=150", "test=false",
@@ -223,8 +224,8 @@ def test_stage2_memorises_a_few_frames(scene_root, tmp_path):
     assert summary["global_step"] == 150 * STEPS_PER_EPOCH
     last = [r for r in _rows(run_dir) if r.get("val/det_recall")][-1]
     values = {k: float(last[f"val/{k}"]) for k in ("det_recall", "peak_t_x_cm", "peak_t_y_cm",
-              "peak_t_z_cm", "peak_rot_sym_deg", "peak_rot_nonsym_deg")}  # fmt: skip
-    assert values["det_recall"] == 1.0, values
+              "peak_t_z_cm", "peak_rot_sym_deg", "peak_rot_nonsym_deg", "det_class_recall")}  # fmt: skip
+    assert values["det_recall"] == 1.0 and values["det_class_recall"] == 1.0, values
     translation = (values["peak_t_x_cm"] ** 2 + values["peak_t_y_cm"] ** 2
                    + values["peak_t_z_cm"] ** 2) ** 0.5  # fmt: skip
     assert translation < 3.0, values

@@ -58,6 +58,7 @@ __all__ = [
     "SIZE_DIVISOR",
     "SceneGraspNet",
     "SceneGraspNetConfig",
+    "add_embedding_mean",
     "check_scene_inputs",
     "preset_config",
 ]
@@ -271,6 +272,8 @@ class SceneGraspNet(nn.Module):
     rgb_std: Tensor
     scale_prior: Tensor
     scale_prior_count: Tensor
+    embedding_mean: Tensor
+    embedding_mean_count: Tensor
 
     def __init__(self, config: SceneGraspNetConfig | Mapping[str, Any] | None = None) -> None:
         super().__init__()
@@ -321,6 +324,10 @@ class SceneGraspNet(nn.Module):
                 "scale_prior", torch.full((config.num_classes,), DEFAULT_SCALE_PRIOR)
             )
             self.register_buffer("scale_prior_count", torch.zeros((), dtype=torch.long))
+        # the mean training embedding the embedding channels are residuals from, and how many
+        # objects it was fitted on (0: not fitted yet, zeros); see fit_embedding_mean
+        self.register_buffer("embedding_mean", torch.zeros(config.embedding_dim))
+        self.register_buffer("embedding_mean_count", torch.zeros((), dtype=torch.long))
         self.register_buffer("rgb_mean", torch.tensor(config.rgb_mean).view(1, 3, 1, 1))
         self.register_buffer("rgb_std", torch.tensor(config.rgb_std).view(1, 3, 1, 1))
         self._init_weights()
@@ -350,6 +357,32 @@ class SceneGraspNet(nn.Module):
                 prior[c] = scale[class_id == c].median()
         self.scale_prior.copy_(prior)
         self.scale_prior_count.fill_(len(scale))
+
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str,
+                              *args: Any, **kwargs: Any) -> None:  # fmt: skip
+        # as BatchNorm does for num_batches_tracked: older checkpoints lack a newer buffer
+        add_embedding_mean(state_dict, self.config.embedding_dim, prefix)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    @property
+    def embedding_mean_fitted(self) -> bool:
+        """Whether :meth:`fit_embedding_mean` has run (or the weights came from a checkpoint)."""
+        return int(self.embedding_mean_count) > 0
+
+    def fit_embedding_mean(self, codes: Tensor) -> None:
+        """Set the embedding channels' origin to the mean of (N, E) training embeddings.
+
+        The channels start near zero (:meth:`_init_weights`), so a fresh network predicts the
+        mean shape code from its first step, instead of random codes several times larger than
+        any real one that a small embedding weight takes epochs to pull in.
+        """
+        if codes.ndim != 2 or codes.shape[1] != self.embedding_mean.shape[0] or not len(codes):
+            raise ValueError(
+                f"fit_embedding_mean needs (N, {self.embedding_mean.shape[0]}) codes with N > 0, "
+                f"got {tuple(codes.shape)}"
+            )
+        self.embedding_mean.copy_(codes.to(self.embedding_mean).mean(dim=0))
+        self.embedding_mean_count.fill_(len(codes))
 
     def pose_decoding(self, depth: Tensor, intrinsics: Tensor | Any) -> PoseAnchor | None:
         """What decoding this network's outputs for ``depth`` (B, 1, H, W) needs (see
@@ -399,8 +432,18 @@ class SceneGraspNet(nn.Module):
         assert isinstance(first, nn.Conv2d) and first.bias is not None
         with torch.no_grad():
             first.bias[0] = -math.log((1.0 - HEATMAP_PRIOR) / HEATMAP_PRIOR)
+        self._init_embedding_residual()
         if self.config.pose_encoding == "anchored":
             self._init_anchored_pose()
+
+    def _init_embedding_residual(self) -> None:
+        """Embedding channels start near zero: the code starts at ``embedding_mean``."""
+        predictor = self.cell_heads.merges[0].predictor
+        assert isinstance(predictor, nn.Conv2d) and predictor.bias is not None
+        rows = slice(0, self.config.embedding_dim)
+        with torch.no_grad():
+            predictor.weight[rows] = torch.randn_like(predictor.weight[rows]) * 1e-3
+            predictor.bias[rows] = 0.0
 
     def _init_anchored_pose(self) -> None:
         """Anchored pose channels start at 'the object sits at its cell, at the observed depth,
@@ -433,6 +476,7 @@ class SceneGraspNet(nn.Module):
         pyramid = [F.relu(p) for p in self.fpn(self.trunk(stem))]
         heatmap_logits, segmentation, depth_out, *nocs = self.dense_heads(pyramid)
         embedding, pose = self.cell_heads(pyramid[-3:])
+        embedding = embedding + self.embedding_mean.view(1, -1, 1, 1)
         return {
             "heatmap_logits": heatmap_logits,
             "heatmap": torch.sigmoid(heatmap_logits),
@@ -442,6 +486,17 @@ class SceneGraspNet(nn.Module):
             "pose": pose,
             **({"nocs": nocs[0]} if nocs else {}),
         }
+
+
+def add_embedding_mean(state_dict: dict[str, Tensor], dim: int, prefix: str = "") -> None:
+    """Checkpoints written before ``embedding_mean`` existed predicted the code directly: give
+    their (in-place) ``state_dict`` a zero mean of length ``dim``, marked fitted, which is
+    exactly what they computed. A state that has one, or is no SceneGrasp-Net's, is left alone."""
+    key = prefix + "embedding_mean"
+    if key in state_dict or prefix + "rgb_mean" not in state_dict:
+        return
+    state_dict[key] = torch.zeros(dim)
+    state_dict[prefix + "embedding_mean_count"] = torch.ones((), dtype=torch.long)
 
 
 def _exporting() -> bool:
