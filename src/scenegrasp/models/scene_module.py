@@ -351,7 +351,8 @@ class SceneGraspModule(pl.LightningModule):
 
     def _fit_embedding_mean(self, dataset: Any) -> None:
         """The embedding channels' origin, from the training split (a fresh network only)."""
-        if self.net.embedding_mean_fitted or not hasattr(dataset, "instance_embeddings"):
+        if (self.model_config.embedding_start != "mean" or self.net.embedding_mean_fitted
+                or not hasattr(dataset, "instance_embeddings")):  # fmt: skip
             return
         codes = dataset.instance_embeddings()
         if codes.shape[0] == 0 or codes.shape[1] != self.model_config.embedding_dim:

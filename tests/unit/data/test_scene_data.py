@@ -439,3 +439,6 @@ def test_instance_embeddings_are_the_training_objects_codes_and_fit_the_network_
     module.net.embedding_mean.fill_(0.5)
     module._fit_embedding_mean(dataset)  # fitted already (resumed, or init_from): kept
     assert torch.allclose(module.net.embedding_mean, torch.full((4,), 0.5))
+    public = SceneGraspModule(net_config={"embedding_dim": 4, "embedding_start": "random"})
+    public._fit_embedding_mean(dataset)  # the public code's start predicts codes directly
+    assert not public.net.embedding_mean_fitted and not public.net.embedding_mean.any()

@@ -408,6 +408,16 @@ def test_a_fresh_network_predicts_the_fitted_mean_embedding(preset):
         net.fit_embedding_mean(torch.zeros(0, 16))
 
 
+def test_the_public_embedding_start_is_he_normal_and_refuses_unknown_starts():
+    mean, public = _tiny("fast"), _tiny("fast", embedding_start="random")
+    rows = slice(0, 16)
+    w_mean = mean.cell_heads.merges[0].predictor.weight[rows]
+    w_public = public.cell_heads.merges[0].predictor.weight[rows]
+    assert w_mean.abs().max() < 0.01 < w_public.std()
+    with pytest.raises(ValueError, match="embedding_start"):
+        _tiny("fast", embedding_start="zero")
+
+
 def test_a_checkpoint_without_the_embedding_mean_loads_as_it_computed():
     net = _tiny("fast").eval()
     old = {k: v for k, v in net.state_dict().items() if not k.startswith("embedding_mean")}

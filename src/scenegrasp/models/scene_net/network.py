@@ -85,6 +85,8 @@ DEFAULT_SCALE_PRIOR = 0.25
 SCALE_ENCODINGS: tuple[str, ...] = ("class_prior", "apparent")
 #: What the NOCS-map fit gives a detection (``nocs_pose``).
 NOCS_POSES: tuple[str, ...] = ("rotation", "all")
+#: How the embedding channels start (:class:`SceneGraspNetConfig`).
+EMBEDDING_STARTS: tuple[str, ...] = ("mean", "random")
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -128,6 +130,9 @@ class SceneGraspNetConfig:
             observed depth (:mod:`~scenegrasp.models.scene_net.nocs_fit`).
         nocs_pose: what that fit gives a detection: ``"rotation"`` (t and scale stay the pose
             head's) or ``"all"`` (rotation, translation and scale).
+        embedding_start: ``"mean"`` (the embedding channels start near zero, as residuals from
+            the mean training code, the ``embedding_mean`` buffer fitted when training starts)
+            or ``"random"`` (the public code's He-normal start, predicting the code directly).
         depth_scale: depth is divided by this (m) on input, and the depth head's output
             multiplied by it. 0.255: the public code feeds millimetres / 255.
         rgb_mean: per-channel mean subtracted from the [0, 1] RGB input (ImageNet).
@@ -160,6 +165,7 @@ class SceneGraspNetConfig:
     scale_encoding: str = "class_prior"
     nocs_head: bool = False
     nocs_pose: str = "rotation"
+    embedding_start: str = "mean"
     depth_scale: float = 0.255
     rgb_mean: tuple[float, ...] = IMAGENET_MEAN
     rgb_std: tuple[float, ...] = IMAGENET_STD
@@ -207,6 +213,10 @@ class SceneGraspNetConfig:
         if self.nocs_pose not in NOCS_POSES:
             raise ValueError(f"nocs_pose must be one of {NOCS_POSES}, got {self.nocs_pose!r}")
         object.__setattr__(self, "nocs_head", bool(self.nocs_head))
+        if self.embedding_start not in EMBEDDING_STARTS:
+            raise ValueError(
+                f"embedding_start must be one of {EMBEDDING_STARTS}, got {self.embedding_start!r}"
+            )
         if not float(self.depth_scale) > 0:
             raise ValueError(f"depth_scale must be positive metres, got {self.depth_scale!r}")
         object.__setattr__(self, "depth_scale", float(self.depth_scale))
@@ -432,7 +442,8 @@ class SceneGraspNet(nn.Module):
         assert isinstance(first, nn.Conv2d) and first.bias is not None
         with torch.no_grad():
             first.bias[0] = -math.log((1.0 - HEATMAP_PRIOR) / HEATMAP_PRIOR)
-        self._init_embedding_residual()
+        if self.config.embedding_start == "mean":
+            self._init_embedding_residual()
         if self.config.pose_encoding == "anchored":
             self._init_anchored_pose()
 
