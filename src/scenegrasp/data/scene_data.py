@@ -281,15 +281,18 @@ class SceneTargetDataset(Dataset):
     def instance_scales(self, max_frames: int = 64) -> tuple[np.ndarray, np.ndarray]:
         """(N,) class ids and (N,) scales (m) of the posed objects (classes 1..6) of up to
         ``max_frames`` frames spread evenly over the dataset (for a per-class scale prior)."""
-        n = len(self.frames)
-        picks = np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(int))
         classes, scales = [], []
-        for i in picks:
+        for i in self._spread_frames(max_frames):
             for inst in self.frames[int(i)].instances:
                 if inst.class_id > 0 and inst.scale is not None and np.isfinite(inst.scale):
                     classes.append(int(inst.class_id))
                     scales.append(float(inst.scale))
         return np.asarray(classes, dtype=np.int64), np.asarray(scales, dtype=np.float64)
+
+    def _spread_frames(self, max_frames: int) -> np.ndarray:
+        """Indices of up to ``max_frames`` frames spread evenly over the dataset."""
+        n = len(self.frames)
+        return np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(int))
 
     def instance_embeddings(self, max_frames: int = 64) -> np.ndarray:
         """(N, E) the stage-1 embeddings of the objects (classes 1..6) of up to ``max_frames``
@@ -297,9 +300,7 @@ class SceneTargetDataset(Dataset):
         embeddings (for the network's mean-embedding start)."""
         if self.embeddings is None:
             return np.zeros((0, 0), dtype=np.float32)
-        n = len(self.frames)
-        picks = np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(int))
-        codes = [self.embeddings[inst.model_id] for i in picks
+        codes = [self.embeddings[inst.model_id] for i in self._spread_frames(max_frames)
                  for inst in self.frames[int(i)].instances
                  if inst.class_id > 0 and inst.model_id in self.embeddings]  # fmt: skip
         if not codes:

@@ -148,6 +148,13 @@ def _labels(labeller: Any, mesh: trimesh.Trimesh, scale: float, seed: int) -> An
     return labeller.label_scale(labeller.prepare(mesh, seed=seed), scale)
 
 
+def _agreement(truth: Any, labels: Any, tree: cKDTree) -> float:
+    """Share of ``labels``' points whose success equals that of the nearest ``truth`` point
+    (``tree`` is built on ``truth.points``)."""
+    _, nearest = tree.query(labels.points)
+    return float(np.mean(labels.success == truth.success[nearest]))
+
+
 def run_case(
     original: trimesh.Trimesh,
     category: str,
@@ -176,8 +183,7 @@ def run_case(
                                     surface_distance=nan, volume_ratio=nan, concavity=nan,
                                     graspable=nan, label_agreement=nan, seconds=nan))  # fmt: skip
             continue
-        _, nearest = tree.query(labels.points)
-        agreement = float(np.mean(labels.success == truth.success[nearest]))
+        agreement = _agreement(truth, labels, tree)
         cases.append(RepairCase(
             **base, method=method, ok=True, error="",
             surface_distance=surface_distance(original, repaired),  # the diagonal is 1
@@ -194,13 +200,12 @@ def self_agreement(
     labeller's own noise (point sampling, approach draws), the ceiling of label agreement."""
     truth = _labels(labeller, original, scale, seed)
     again, seconds = timed(functools.partial(_labels, labeller, original, scale, seed + 1))
-    _, nearest = cKDTree(truth.points).query(again.points)
     return RepairCase(
         category=category, breakage="none", method=SELF, ok=True, error="",
         watertight_before=True, surface_distance=0.0, volume_ratio=1.0,
         concavity_original=concavity(original), concavity=concavity(original),
         graspable_original=truth.graspable_fraction, graspable=again.graspable_fraction,
-        label_agreement=float(np.mean(again.success == truth.success[nearest])), seconds=seconds,
+        label_agreement=_agreement(truth, again, cKDTree(truth.points)), seconds=seconds,
     )  # fmt: skip
 
 
