@@ -4,6 +4,7 @@ replaced by the ground truth's (translation, rotation, scale, canonical size).
     python experiments/iou_factors.py <predictions.npz> <root> [split]
 
 Each GT object is paired with the nearest prediction of its class (centre distance < 10 cm); the
+header line also counts the objects with a prediction of any class that close. The
 IoU is the evaluation's own (:func:`iou_3d_batch`, the GT symmetry rule). Prints, per class, the
 median IoU and the share >= 0.25 / 0.5 of the paired objects for the prediction as it is and with
 each factor swapped for the truth. A factor whose swap lifts IoU most is the one to fix.
@@ -26,17 +27,24 @@ MAX_CENTRE_M = 0.10
 VARIANTS = ("as predicted", "GT translation", "GT rotation", "GT scale", "GT size", "GT box shape")
 
 
-def pairs(pred_path: str, root_dir: str, split: str) -> dict[str, list[np.ndarray]]:
-    """Per variant, the rows (class, pred extents 3, R 9, t 3, gt extents 3, R 9, t 3, sym)."""
+def pairs(
+    pred_path: str, root_dir: str, split: str
+) -> tuple[dict[str, list[np.ndarray]], int, int]:
+    """Per variant, the rows (class, pred extents 3, R 9, t 3, gt extents 3, R 9, t 3, sym);
+    the number of GT objects, and of those with a prediction of any class within the radius."""
     predictions = load_predictions(pred_path)
     root = NocsRoot(root_dir, split)
     rows: dict[str, list[np.ndarray]] = defaultdict(list)
+    n_gt = n_any = 0
     for i in range(len(root)):
         frame = root[i]
         pred = predictions.frames.get(frame.frame_id)
         if pred is None:
             continue
         for gt in evaluated_instances(frame):
+            n_gt += 1
+            n_any += any(np.linalg.norm(o.translation - gt.translation) <= MAX_CENTRE_M
+                         for o in pred.objects)  # fmt: skip
             same = [o for o in pred.objects if o.class_id == gt.class_id]
             if not same or gt.size is None or gt.scale is None:
                 continue
@@ -58,11 +66,11 @@ def pairs(pred_path: str, root_dir: str, split: str) -> dict[str, list[np.ndarra
                 rows[name].append(np.concatenate([[gt.class_id], e, np.ravel(R), t,
                                                   gt_box[0], np.ravel(gt_box[1]), gt_box[2],
                                                   [sym]]))  # fmt: skip
-    return rows
+    return rows, n_gt, n_any
 
 
 def main(pred_path: str, root_dir: str, split: str = "test") -> None:
-    rows = pairs(pred_path, root_dir, split)
+    rows, n_gt, n_any = pairs(pred_path, root_dir, split)
     ious: dict[str, np.ndarray] = {}
     cls = np.zeros(0)
     for name in VARIANTS:
@@ -71,7 +79,10 @@ def main(pred_path: str, root_dir: str, split: str = "test") -> None:
         ious[name] = iou_3d_batch(a[:, 1:4], a[:, 4:13].reshape(-1, 3, 3), a[:, 13:16],
                                   a[:, 16:19], a[:, 19:28].reshape(-1, 3, 3), a[:, 28:31],
                                   a[:, 31] > 0.5)  # fmt: skip
-    print(f"{pred_path}: {len(cls)} GT objects paired (centre < {MAX_CENTRE_M * 100:.0f} cm)\n")
+    print(
+        f"{pred_path}: of {n_gt} GT objects, {n_any} have a prediction of any class and "
+        f"{len(cls)} one of their own class (paired) within {MAX_CENTRE_M * 100:.0f} cm\n"
+    )
     print("| class | n | " + " | ".join(VARIANTS) + " |")
     print("|---|---|" + "---|" * len(VARIANTS))
     for cid in [*sorted(set(cls.tolist())), 0]:
