@@ -82,9 +82,10 @@ class PlantedPeaks:
             u = self.margin + (i % per_row) * self.spacing
             heatmap[..., v, u] = 0.9
         outputs["heatmap"] = heatmap
-        segmentation = outputs["segmentation"].clone()
-        segmentation[:, 1] += 1e4
-        outputs["segmentation"] = segmentation
+        for key in ("segmentation", "cell_class"):  # every read class is 1, no background
+            if key in outputs:
+                outputs[key] = outputs[key].clone()
+                outputs[key][:, 1] += 1e4
         pose = outputs["pose"].clone()
         if self.config.pose_encoding == "anchored":
             pose[:, -2] = 0.0  # depth offset 0: every centre sits at its anchor, z > 0

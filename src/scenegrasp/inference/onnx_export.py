@@ -80,9 +80,12 @@ NET_OUTPUTS = ("heatmap", "segmentation", "embedding", "pose")
 
 
 def net_outputs(config: Any) -> tuple[str, ...]:
-    """The exported outputs of a network with ``config``: :data:`NET_OUTPUTS`, and ``nocs``
-    when it has a NOCS head (the decoder fits rotations to it)."""
-    return (*NET_OUTPUTS, "nocs") if getattr(config, "nocs_head", False) else NET_OUTPUTS
+    """The exported outputs of a network with ``config``: :data:`NET_OUTPUTS`, ``nocs`` when it
+    has a NOCS head (the decoder fits rotations to it) and ``cell_class`` when it has a cell
+    class head (the decoder reads classes there)."""
+    nocs = ("nocs",) if getattr(config, "nocs_head", False) else ()
+    cell_class = ("cell_class",) if getattr(config, "class_head", "") == "cell" else ()
+    return (*NET_OUTPUTS, *nocs, *cell_class)
 
 
 DECODER_OUTPUTS = ("points", "grasp_logit", "width_logits", "baseline", "approach")
@@ -157,7 +160,8 @@ def export_scene_net(net: SceneGraspNet, path: str | os.PathLike[str], height: i
     spatial = {0: "batch", 2: "height", 3: "width"}
     cells = {0: "batch", 2: "cell_height", 3: "cell_width"}
     dynamic = {"rgb": spatial, "depth": spatial, "heatmap": spatial, "segmentation": spatial,
-               "embedding": cells, "pose": cells, "nocs": spatial}  # fmt: skip
+               "embedding": cells, "pose": cells, "nocs": spatial,
+               "cell_class": cells}  # fmt: skip
     names = net_outputs(net.config)
     dynamic = {k: v for k, v in dynamic.items() if k in (*names, "rgb", "depth")}
     out = Path(path)

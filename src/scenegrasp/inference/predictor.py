@@ -67,6 +67,7 @@ from scenegrasp.evaluation.predictions import (
 from scenegrasp.models.scene_module import load_scene_net
 from scenegrasp.models.scene_net.decode import ObjectPrediction, ShapeDecoder, decode_scene
 from scenegrasp.models.scene_net.network import (
+    CELL_OUTPUTS,
     CELL_STRIDE,
     SIZE_DIVISOR,
     SceneGraspNetConfig,
@@ -315,8 +316,8 @@ def _pad_to(x: Tensor, divisor: int) -> Tensor:
 def _crop_outputs(outputs: Mapping[str, Tensor], h: int, w: int) -> dict[str, Tensor]:
     """Crop the padded maps back to an (h, w) image (cell maps to ceil(h / 8) x ceil(w / 8))."""
     ch, cw = math.ceil(h / CELL_STRIDE), math.ceil(w / CELL_STRIDE)
-    cells = {"embedding", "pose"}
-    return {k: (v[..., :ch, :cw] if k in cells else v[..., :h, :w]) for k, v in outputs.items()}
+    return {k: (v[..., :ch, :cw] if k in CELL_OUTPUTS else v[..., :h, :w])
+            for k, v in outputs.items()}  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,6 +8,8 @@
       + w_segmentation * cross-entropy(segmentation logits, class ids)    (x1)
       + w_depth * smooth-L1(depth, depth_target; depth_target > 0)        (x1)
       + w_nocs * masked L1(nocs, NOCS map; nocs_mask)                      (x3, NOCS head only)
+      + w_cell_class * cross-entropy(cell_class logits, class of each cell's centre pixel)
+                                                                          (x1, class_head="cell")
 
 Decisions:
 
@@ -52,6 +54,7 @@ __all__ = [
     "LOSS_TERMS",
     "SEGMENTATION_BALANCES",
     "SceneLossConfig",
+    "cell_class_loss",
     "depth_loss",
     "encode_pose_target",
     "heatmap_focal_loss",
@@ -71,7 +74,7 @@ SEGMENTATION_BALANCES = ("pixel", "class")
 HEATMAP_LOSSES = ("mse", "focal")
 #: The weighted terms :func:`scene_loss` returns besides ``"loss"`` (their sum).
 LOSS_TERMS = ("loss_heatmap", "loss_embedding", "loss_pose", "loss_segmentation", "loss_depth",
-              "loss_nocs")  # fmt: skip
+              "loss_nocs", "loss_cell_class")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,8 @@ class SceneLossConfig:
         ignore_index: segmentation label excluded from the cross-entropy.
         nocs_weight: of the NOCS-map L1 (``nocs_mask`` pixels; only for a network with a
             NOCS head, 0 otherwise).
+        cell_class_weight: of the ``cell_class`` cross-entropy (only for a network with
+            ``class_head="cell"``, 0 otherwise), reduced as ``segmentation_balance`` says.
     """
 
     heatmap_weight: float = 100.0
@@ -107,10 +112,11 @@ class SceneLossConfig:
     depth_min: float = 0.0
     ignore_index: int = -100
     nocs_weight: float = 3.0
+    cell_class_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("heatmap_weight", "embedding_weight", "pose_weight", "segmentation_weight",
-                     "depth_weight", "depth_min", "nocs_weight"):  # fmt: skip
+                     "depth_weight", "depth_min", "nocs_weight", "cell_class_weight"):  # fmt: skip
             value = float(getattr(self, name))
             if not value >= 0:
                 raise ValueError(f"loss.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -208,6 +214,24 @@ def nocs_loss(outputs: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> Ten
     diff = torch.where(mask, (outputs["nocs"] - batch["nocs"].to(outputs["nocs"].dtype)).abs(),
                        torch.zeros_like(outputs["nocs"]))  # fmt: skip
     return diff.sum() / mask.sum().to(diff.dtype).clamp_min(1.0)
+
+
+def cell_class_loss(outputs: Mapping[str, Tensor], labels: Tensor, stride: int = CELL_STRIDE,
+                    ignore_index: int = -100, balance: str = "pixel") -> Tensor:  # fmt: skip
+    """Cross-entropy of the (B, K, h, w) ``cell_class`` logits against the class of each cell's
+    centre pixel in the full-resolution (B, H, W) ``labels`` (what decoding reads at a peak's
+    cell); 0 for a network without a cell class head."""
+    if "cell_class" not in outputs:
+        return outputs["pose"].sum() * 0.0
+    logits = outputs["cell_class"]
+    h, w = logits.shape[-2:]
+    centre = labels[:, stride // 2 :: stride, stride // 2 :: stride][:, :h, :w]
+    if centre.shape[-2:] != (h, w):
+        raise ValueError(
+            f"cell_class logits {tuple(logits.shape)} do not fit the {tuple(labels.shape)} "
+            f"segmentation labels at stride {stride}"
+        )
+    return segmentation_loss(logits, centre, ignore_index, balance)
 
 
 def depth_loss(depth: Tensor, target: Tensor, beta: float = 1.0, minimum: float = 0.0) -> Tensor:
@@ -349,6 +373,10 @@ def scene_loss(
         "loss_depth": cfg.depth_weight
         * depth_loss(outputs["depth"], batch["depth_target"], cfg.depth_beta, cfg.depth_min),
         "loss_nocs": cfg.nocs_weight * nocs_loss(outputs, batch),
+        "loss_cell_class": cfg.cell_class_weight
+        * cell_class_loss(
+            outputs, batch["segmentation"], CELL_STRIDE, cfg.ignore_index, cfg.segmentation_balance
+        ),
     }
     result: dict[str, Tensor] = {"loss": torch.stack(list(terms.values())).sum(), **terms}
     r = target.shape[1] - 4

@@ -19,8 +19,9 @@ symmetric and non-symmetric objects, and relative scale error ``|s - s_gt| / s_g
 of decoded peaks matched to an instance (both at ``match_px``).
 
 The class, which the tables match on: ``gtcell_class_acc`` is the share of instances whose
-segmentation window at their own centre pixel (the decoder's rule, radius ``class_window``)
-gives their class, ``peak_class_acc`` the share of matched peaks decoded with the right class,
+decoder's class rule (:func:`~scenegrasp.models.scene_net.decode.detection_classes`: the
+segmentation window of radius ``class_window``, or the cell class head) at their own centre
+pixel gives their class, ``peak_class_acc`` the share of matched peaks decoded with the right class,
 ``const_class_acc`` the share of the most frequent class (always guessing it), and
 ``det_class_recall`` the share of instances found by a peak of their class: the ceiling of
 every Table I recall.
@@ -44,8 +45,8 @@ from scenegrasp.evaluation.pose import gt_symmetric, rotation_error_deg
 from scenegrasp.models.scene_net.decode import (
     CELL_STRIDE,
     Detections,
+    detection_classes,
     pose_from_channels,
-    window_class,
 )
 from scenegrasp.models.scene_net.pose_anchor import PoseAnchor
 
@@ -132,7 +133,7 @@ class SceneDiagnostics:
                            for s in ((3, 3), (3,), ())))  # fmt: skip
         found = np.zeros(len(b_idx), dtype=bool)
         peak_class = np.zeros(len(b_idx), dtype=np.int64)
-        self._cell_class.append(self._centre_classes(outputs["segmentation"], b_idx, centre))
+        self._cell_class.append(self._centre_classes(outputs, b_idx, centre))
         if "embedding" in outputs and "embedding" in batch and "embedding_mask" in batch:
             cells = (b_idx.to(pose_map.device), cell_v, cell_u)
             has = batch["embedding_mask"].bool().to(pose_map.device)[cells]
@@ -170,16 +171,20 @@ class SceneDiagnostics:
         self._found.append(found)
         self._peak_class.append(peak_class)
 
-    def _centre_classes(self, segmentation: Tensor, b_idx: Tensor, centre: Tensor) -> np.ndarray:
-        """(N,) the decoder's window class at each instance's rounded centre pixel."""
-        seg = segmentation.detach()
+    def _centre_classes(self, outputs: Mapping[str, Tensor], b_idx: Tensor,
+                        centre: Tensor) -> np.ndarray:  # fmt: skip
+        """(N,) the decoder's class (:func:`detection_classes`) at each instance's rounded
+        centre pixel."""
+        outputs = {k: v.detach() for k, v in outputs.items()}
+        seg = outputs["segmentation"]
         height, width = seg.shape[-2:]
         v = centre[:, 1].round().long().clamp(0, height - 1).to(seg.device)
         u = centre[:, 0].round().long().clamp(0, width - 1).to(seg.device)
         out = np.zeros(len(b_idx), dtype=np.int64)
         for b in torch.unique(b_idx).tolist():
             rows = (b_idx == b).nonzero(as_tuple=True)[0].to(seg.device)
-            classes = window_class(seg[b], v[rows], u[rows], self.class_window)
+            classes = detection_classes(outputs, b, v[rows], u[rows], self.class_window,
+                                        self.stride)  # fmt: skip
             out[rows.cpu().numpy()] = classes.cpu().numpy()
         return out
 

@@ -120,6 +120,19 @@ def test_onnx_handles_other_image_sizes(exported):
     assert outputs["heatmap"].shape[-2:] == (70, 100)
 
 
+def test_a_cell_class_head_is_exported_and_cropped_like_the_cell_maps(tmp_path):
+    torch.manual_seed(0)
+    net = SceneGraspNet(preset_config("fast", embedding_dim=32, class_head="cell")).eval()
+    torch_predictor = Predictor(net, _small_ae(), train_camera=CAMERA, resample=False)
+    export_predictor(torch_predictor, tmp_path, height=H, width=W, check_sizes=[(H, W)])
+    onnx_predictor = Predictor.from_onnx(tmp_path, resample=False)
+    rgb, depth, K = synthetic_frame(70, 100)  # padded to 96 x 128, cropped back
+    maps = [p.network_outputs(p.prepare(rgb, depth, K)) for p in (torch_predictor, onnx_predictor)]
+    for outputs in maps:
+        assert outputs["cell_class"].shape == (1, 7, 9, 13)  # ceil(70 / 8) x ceil(100 / 8)
+    _assert_close(maps[1]["cell_class"].numpy(), maps[0]["cell_class"].numpy(), "cell_class")
+
+
 def test_direction_differences_are_weighted_by_their_conditioning():
     """An approach normalised from a nearly zero raw vector may differ by 1e-2 between
     backends and pass; the same difference on a well-conditioned one fails."""

@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from scenegrasp.losses.scene import (
     LOSS_TERMS,
     SceneLossConfig,
+    cell_class_loss,
     depth_loss,
     encode_pose_target,
     heatmap_focal_loss,
@@ -274,3 +275,22 @@ def test_segmentation_balance_is_selected_by_the_config(gen):
     assert balanced["loss_segmentation"].item() != pytest.approx(pixel)
     with pytest.raises(ValueError, match="segmentation_balance"):
         SceneLossConfig(segmentation_balance="objects")
+
+
+def test_cell_class_loss_reads_each_cells_centre_pixel_and_is_zero_without_the_head(gen):
+    batch, out = _batch(gen), _outputs(gen)
+    assert scene_loss(out, batch)["loss_cell_class"].item() == 0.0  # no cell_class output
+    out["cell_class"] = torch.randn(B, 7, h, w, generator=gen, dtype=torch.float64)
+    labels = batch["segmentation"]
+    total = 0.0
+    for b in range(B):  # slow loop: the pixel at the middle of each S x S cell (row-major)
+        for i in range(h):
+            for j in range(w):
+                c = int(labels[b, i * S + S // 2, j * S + S // 2])
+                total -= float(torch.log_softmax(out["cell_class"][b, :, i, j], dim=0)[c])
+    got = cell_class_loss(out, labels, stride=S).item()
+    assert got == pytest.approx(total / (B * h * w), rel=1e-9)
+    terms = scene_loss(out, batch, SceneLossConfig(cell_class_weight=2.0))
+    assert terms["loss_cell_class"].item() == pytest.approx(2 * got, rel=1e-6)
+    with pytest.raises(ValueError, match="cell_class logits"):
+        cell_class_loss(out, labels[:, :S], S)  # labels of half the image

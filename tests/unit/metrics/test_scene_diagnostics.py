@@ -100,6 +100,14 @@ def test_class_figures_read_the_segmentation_window_and_the_peaks():
     diag.update(outputs, batch, [_detections(0.0)], anchor=None)
     got = diag.compute()
     assert got["gtcell_class_acc"] == 1.0 and got["det_class_recall"] == 1.0
+    # a cell class head, where the network has one, is what the decoder and the figure read
+    seg[0, 1, 20, 36] = 0.0  # the segmentation is back to "camera, and a can for the bottle"
+    cells = torch.zeros(1, 7, H // S, W // S)
+    cells[0, 3] = 1.0
+    cells[0, 1, 20 // S, 36 // S] = 2.0  # the bottle's cell says bottle
+    diag = SceneDiagnostics(class_window=2)
+    diag.update({**outputs, "cell_class": cells}, batch, [_detections(0.0)], anchor=None)
+    assert diag.compute()["gtcell_class_acc"] == 1.0
 
 
 def test_embedding_errors_beside_the_class_mean_guess():

@@ -15,6 +15,7 @@ from scenegrasp.models.scene_net.decode import (
     Detections,
     decode_batch,
     decode_scene,
+    detection_classes,
     find_peaks,
     read_objects,
     to_camera,
@@ -283,6 +284,26 @@ def test_class_is_the_window_vote():
     assert window_class(seg, v, u, radius=0).tolist() == [2, 0]
     seg[4, 0:2, 18:20] = 2.0  # the corner window holds 3 x 3 pixels inside the image only
     assert window_class(seg, v, u, radius=2).tolist() == [3, 4]
+
+
+def test_a_cell_class_head_decides_the_class_at_the_peaks_cell():
+    objects = _objects("9d")[:3]  # classes 2, 6, 3 in the segmentation
+    out = _outputs([objects], "9d")
+    v, u = (
+        torch.tensor([o["centre"][0] for o in objects]),
+        torch.tensor([o["centre"][1] for o in objects]),
+    )
+    assert detection_classes(out, 0, v, u).tolist() == [2, 6, 3]
+    cells = torch.zeros(1, 7, H // 8, W // 8)
+    cells[0, 4] = 1.0  # class 4 everywhere ...
+    cells[0, 0, v[1] // 8, u[1] // 8] = 5.0  # ... but background at the second object's cell
+    cells[0, 1, (v[2] + 7) // 8, u[2] // 8] = 5.0  # the next cell down (not the third's) says 1
+    out["cell_class"] = cells
+    assert detection_classes(out, 0, v, u).tolist() == [4, 0, 4]
+    (dets,) = decode_batch(out, "9d")
+    assert dets.class_id.tolist() == [4, 4]  # the background one is dropped
+    with pytest.raises(ValueError, match="cell_class must have shape"):
+        decode_batch(dict(out, cell_class=cells[:, :6]), "9d")
 
 
 def test_read_objects_peaks_on_the_border():

@@ -430,3 +430,27 @@ def test_a_checkpoint_without_the_embedding_mean_loads_as_it_computed():
     with torch.no_grad():
         a, b = net(*_inputs())["embedding"], reloaded(*_inputs())["embedding"]
     assert torch.allclose(a, b)
+
+
+@pytest.mark.parametrize("shared_heads", [True, False])
+def test_a_cell_class_head_adds_stride_8_logits_and_leaves_the_other_starts(shared_heads):
+    net = _tiny("fast", class_head="cell", shared_heads=shared_heads).eval()
+    plain = _tiny("fast", shared_heads=shared_heads).eval()
+    with torch.no_grad():
+        out, base = net(*_inputs(2)), plain(*_inputs(2))
+    assert tuple(out) == (*OUTPUT_KEYS, "cell_class") and "cell_class" not in base
+    assert out["cell_class"].shape == (2, 7, H // 8, W // 8)
+    assert out["cell_class"].std() > 0  # a real head, not a constant
+    # the anchored pose still starts at the identity rotation, the embedding at the mean code
+    identity = torch.eye(3).reshape(9, 1, 1)
+    assert (out["pose"][:, :9] - identity).abs().max() < 1e-2
+    weights = torch.cat([m.predictor.weight for m in net.cell_heads.merges])  # (16 + 7 + 13, ...)
+    assert weights[:16].abs().max() < 0.01 < weights[16:23].std()
+    assert weights[23:].abs().max() < 1e-3
+    for key in OUTPUT_KEYS:
+        assert out[key].shape == base[key].shape, key
+    train = _tiny("fast", class_head="cell", shared_heads=shared_heads).train()
+    train(*_inputs(2))["cell_class"].sum().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in train.cell_heads.parameters())
+    with pytest.raises(ValueError, match="class_head"):
+        SceneGraspNetConfig(class_head="pixel")

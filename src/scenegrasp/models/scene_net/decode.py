@@ -31,11 +31,13 @@ Decisions:
   the same way). No Python loop over pixels: two max-pools, a ``nonzero`` and a sort.
 * **Cells.** A peak at pixel (u, v) reads cell ``(v // stride, u // stride)``, clamped to the
   field, exactly where :mod:`scenegrasp.data.scene_targets` puts an instance's peak-cell target.
-* **Class**: argmax of the segmentation logits averaged over the ``(2 r + 1)^2`` window around
-  the peak (r = ``class_window``, 2 by default: 5 x 5 px), pixels outside the image left out. The
-  peak is the object's mask-pixel mean, so a window votes more robustly than one pixel at a
-  mask edge or a hole (a mug seen from the top, a bowl); averaging logits rather than
-  probabilities is the brief's choice (the two agree unless the window is split).
+* **Class** (:func:`detection_classes`): argmax of the segmentation logits averaged over the
+  ``(2 r + 1)^2`` window around the peak (r = ``class_window``, 2 by default: 5 x 5 px), pixels
+  outside the image left out. The peak is the object's mask-pixel mean, so a window votes more
+  robustly than one pixel at a mask edge or a hole (a mug seen from the top, a bowl); averaging
+  logits rather than probabilities is the brief's choice (the two agree unless the window is
+  split). A network with a cell class head (``cell_class`` in the outputs) gives the class as
+  the argmax of those logits at the peak's cell instead.
 * **Dropped detections**: class 0 (background: the segmentation says there is no object; the
   targets give no distractor a heatmap by default), scale ``<= 0`` (no object has one, and the
   shape decoder refuses it: clamping to a small positive scale would invent a tiny object), and
@@ -88,6 +90,7 @@ __all__ = [
     "centre_suppression",
     "decode_batch",
     "decode_scene",
+    "detection_classes",
     "find_peaks",
     "pose_from_channels",
     "read_objects",
@@ -303,7 +306,7 @@ def read_objects(
     pose_map = outputs["pose"][image_index]
     peaks = peaks.to(device=heatmap.device, dtype=torch.long)
     v, u = peaks[:, 0], peaks[:, 1]
-    class_id = window_class(outputs["segmentation"][image_index], v, u, class_window)
+    class_id = detection_classes(outputs, image_index, v, u, class_window, stride)
     cell_v = (v // stride).clamp(0, pose_map.shape[1] - 1)
     cell_u = (u // stride).clamp(0, pose_map.shape[2] - 1)
     embedding = embedding_map[:, cell_v, cell_u].T
@@ -420,6 +423,19 @@ def window_class(segmentation: Tensor, v: Tensor, u: Tensor, radius: int) -> Ten
     weight = inside.to(logits.dtype)
     mean = (logits * weight).sum(dim=(-2, -1)) / weight.sum(dim=(-2, -1))
     return mean.argmax(dim=0)
+
+
+def detection_classes(outputs: Mapping[str, Tensor], image_index: int, v: Tensor, u: Tensor,
+                      class_window: int = 2, stride: int = CELL_STRIDE) -> Tensor:  # fmt: skip
+    """(K,) int64 class ids of the objects at pixels (``v``, ``u``) (K,) of image ``image_index``:
+    the argmax of the ``cell_class`` logits at their cells when the network has that head, else
+    :func:`window_class` of the segmentation (radius ``class_window``)."""
+    if "cell_class" not in outputs:
+        return window_class(outputs["segmentation"][image_index], v, u, class_window)
+    logits = outputs["cell_class"][image_index]
+    cell_v = (v // stride).clamp(0, logits.shape[1] - 1)
+    cell_u = (u // stride).clamp(0, logits.shape[2] - 1)
+    return logits[:, cell_v, cell_u].argmax(dim=0)
 
 
 def decode_batch(
@@ -595,6 +611,14 @@ def _check_outputs(outputs: Mapping[str, Tensor], representation: str, stride: i
                 f"{name} must have shape (B, {c or 'E'}, H/{stride}, W/{stride}) = "
                 f"({b}, {c or 'E'}, {height // stride}, {width // stride}) for a {height} x "
                 f"{width} heatmap and rotation {representation!r}, got {tuple(x.shape)}"
+            )
+    cell_class = outputs.get("cell_class")
+    if cell_class is not None:
+        expected = (b, seg.shape[1], *pose.shape[2:])
+        if tuple(cell_class.shape) != expected:
+            raise ValueError(
+                f"cell_class must have shape {expected} (the segmentation's classes at the pose "
+                f"map's cells), got {tuple(cell_class.shape)}"
             )
     if emb.shape[2:] != pose.shape[2:]:
         raise ValueError(f"embedding {tuple(emb.shape)} and pose {tuple(pose.shape)} cells differ")

@@ -21,6 +21,9 @@ key                shape                     meaning
                                              translation (3, m) | scale (1, m)]``; decode
                                              vectors read at peaks with
                                              :func:`~scenegrasp.models.scene_net.heads.split_pose`
+``cell_class``     (B, num_classes, H/8,     class logits per cell (``class_head="cell"``
+                   W/8)                      only): decoding reads the class here instead of
+                                             from ``segmentation``
 =================  ========================  =================================================
 
 H and W must be multiples of 32. Inputs are checked (``ValueError`` naming the tensor and the
@@ -53,6 +56,8 @@ from scenegrasp.models.scene_net.pose_anchor import PoseAnchor, check_pose_encod
 from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
 
 __all__ = [
+    "CELL_OUTPUTS",
+    "CLASS_HEADS",
     "OUTPUT_KEYS",
     "PRESETS",
     "SIZE_DIVISOR",
@@ -76,6 +81,8 @@ OUTPUT_KEYS: tuple[str, ...] = (
 SIZE_DIVISOR = 32
 #: Stride of ``embedding`` and ``pose``.
 CELL_STRIDE = 8
+#: The outputs at stride :data:`CELL_STRIDE` (the rest are full resolution).
+CELL_OUTPUTS: tuple[str, ...] = ("embedding", "pose", "cell_class")
 PRESETS: tuple[str, ...] = ("paper", "fast")
 #: The heatmap's initial per-pixel value (the bias of its logit).
 HEATMAP_PRIOR = 0.1
@@ -87,6 +94,8 @@ SCALE_ENCODINGS: tuple[str, ...] = ("class_prior", "apparent")
 NOCS_POSES: tuple[str, ...] = ("rotation", "all")
 #: How the embedding channels start (:class:`SceneGraspNetConfig`).
 EMBEDDING_STARTS: tuple[str, ...] = ("mean", "random")
+#: Where a detection's class is read (:class:`SceneGraspNetConfig`).
+CLASS_HEADS: tuple[str, ...] = ("segmentation", "cell")
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -133,6 +142,10 @@ class SceneGraspNetConfig:
         embedding_start: ``"mean"`` (the embedding channels start near zero, as residuals from
             the mean training code, the ``embedding_mean`` buffer fitted when training starts)
             or ``"random"`` (the public code's He-normal start, predicting the code directly).
+        class_head: where decoding reads a detection's class: ``"segmentation"`` (the paper:
+            the dense segmentation logits around the peak) or ``"cell"`` (a ``cell_class``
+            output of the stride-8 heads, which read the coarser, wider-context levels p3-p5,
+            trained at every cell with the class of the cell's centre pixel).
         depth_scale: depth is divided by this (m) on input, and the depth head's output
             multiplied by it. 0.255: the public code feeds millimetres / 255.
         rgb_mean: per-channel mean subtracted from the [0, 1] RGB input (ImageNet).
@@ -166,6 +179,7 @@ class SceneGraspNetConfig:
     nocs_head: bool = False
     nocs_pose: str = "rotation"
     embedding_start: str = "mean"
+    class_head: str = "segmentation"
     depth_scale: float = 0.255
     rgb_mean: tuple[float, ...] = IMAGENET_MEAN
     rgb_std: tuple[float, ...] = IMAGENET_STD
@@ -217,6 +231,8 @@ class SceneGraspNetConfig:
             raise ValueError(
                 f"embedding_start must be one of {EMBEDDING_STARTS}, got {self.embedding_start!r}"
             )
+        if self.class_head not in CLASS_HEADS:
+            raise ValueError(f"class_head must be one of {CLASS_HEADS}, got {self.class_head!r}")
         if not float(self.depth_scale) > 0:
             raise ValueError(f"depth_scale must be positive metres, got {self.depth_scale!r}")
         object.__setattr__(self, "depth_scale", float(self.depth_scale))
@@ -318,8 +334,10 @@ class SceneGraspNet(nn.Module):
             shared=config.shared_heads,
             separable=config.separable,
         )
+        # pose last: _init_anchored_pose finds its channels at the end of the last predictor
+        cell_class = (config.num_classes,) if config.class_head == "cell" else ()
         self.cell_heads = HeadGroup(
-            (config.embedding_dim, pose_channels(config.rotation)),
+            (config.embedding_dim, *cell_class, pose_channels(config.rotation)),
             in_strides=(8, 16, 32),
             conv_channels=config.cell_head_channels,
             common_stride=CELL_STRIDE,
@@ -486,7 +504,7 @@ class SceneGraspNet(nn.Module):
         # One ReLU for all heads: the public code applies it at the input of every head.
         pyramid = [F.relu(p) for p in self.fpn(self.trunk(stem))]
         heatmap_logits, segmentation, depth_out, *nocs = self.dense_heads(pyramid)
-        embedding, pose = self.cell_heads(pyramid[-3:])
+        embedding, *cell_class, pose = self.cell_heads(pyramid[-3:])
         embedding = embedding + self.embedding_mean.view(1, -1, 1, 1)
         return {
             "heatmap_logits": heatmap_logits,
@@ -496,6 +514,7 @@ class SceneGraspNet(nn.Module):
             "embedding": embedding,
             "pose": pose,
             **({"nocs": nocs[0]} if nocs else {}),
+            **({"cell_class": cell_class[0]} if cell_class else {}),
         }
 
 
