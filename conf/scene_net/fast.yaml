@@ -27,7 +27,7 @@ config:
   scale_encoding: class_prior       # anchored scale: class_prior (x median training scale) | apparent (x depth)
   nocs_head: false                  # + a dense NOCS-map head; decoding fits poses to it (nocs_fit)
   nocs_pose: rotation               # what that fit gives: rotation | all (rotation, t, scale)
-  embedding_start: mean              # mean (residuals from the mean training code) | random (public code)
+  embedding_start: mean              # mean (residuals from the mean code) | class_mean (from its class's) | random (public)
   class_head: segmentation           # segmentation (paper: logits around the peak) | cell (stride-8 logits)
   depth_scale: 0.255                # input depth / 0.255 m (as the paper preset)
   rgb_mean: [0.485, 0.456, 0.406]   # ImageNet, on RGB in [0, 1]

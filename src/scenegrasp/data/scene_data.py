@@ -294,18 +294,21 @@ class SceneTargetDataset(Dataset):
         n = len(self.frames)
         return np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(int))
 
-    def instance_embeddings(self, max_frames: int = 64) -> np.ndarray:
-        """(N, E) the stage-1 embeddings of the objects (classes 1..6) of up to ``max_frames``
-        frames spread evenly over the dataset, one row per appearance; (0, 0) without
-        embeddings (for the network's mean-embedding start)."""
+    def instance_embeddings(self, max_frames: int = 64) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) class ids and (N, E) stage-1 embeddings of the objects (classes 1..6) of up to
+        ``max_frames`` frames spread evenly over the dataset, one row per appearance; (0,) and
+        (0, 0) without embeddings (for the network's mean-embedding start)."""
+        none = np.zeros(0, dtype=np.int64), np.zeros((0, 0), dtype=np.float32)
         if self.embeddings is None:
-            return np.zeros((0, 0), dtype=np.float32)
-        codes = [self.embeddings[inst.model_id] for i in self._spread_frames(max_frames)
+            return none
+        found = [(int(inst.class_id), self.embeddings[inst.model_id])
+                 for i in self._spread_frames(max_frames)
                  for inst in self.frames[int(i)].instances
                  if inst.class_id > 0 and inst.model_id in self.embeddings]  # fmt: skip
-        if not codes:
-            return np.zeros((0, 0), dtype=np.float32)
-        return np.stack(codes).astype(np.float32)
+        if not found:
+            return none
+        classes, codes = zip(*found, strict=True)
+        return np.asarray(classes, dtype=np.int64), np.stack(codes).astype(np.float32)
 
     def set_epoch(self, epoch: int) -> None:
         """Epoch used by integer keys ``dataset[i]``."""

@@ -351,13 +351,13 @@ class SceneGraspModule(pl.LightningModule):
 
     def _fit_embedding_mean(self, dataset: Any) -> None:
         """The embedding channels' origin, from the training split (a fresh network only)."""
-        if (self.model_config.embedding_start != "mean" or self.net.embedding_mean_fitted
+        if (self.model_config.embedding_start == "random" or self.net.embedding_mean_fitted
                 or not hasattr(dataset, "instance_embeddings")):  # fmt: skip
             return
-        codes = dataset.instance_embeddings()
+        classes, codes = dataset.instance_embeddings()
         if codes.shape[0] == 0 or codes.shape[1] != self.model_config.embedding_dim:
             return  # no embedding targets: the embedding loss is 0 and the mean stays 0
-        self.net.fit_embedding_mean(torch.from_numpy(codes))
+        self.net.fit_embedding_mean(torch.from_numpy(codes), torch.from_numpy(classes))
         log.info("embedding mean fitted on %d training objects (mean |code| %.4f)", len(codes),
                  float(self.net.embedding_mean.abs().mean()))  # fmt: skip
 

@@ -427,10 +427,12 @@ def test_instance_embeddings_are_the_training_objects_codes_and_fit_the_network_
              "mug_test": np.full(4, 50.0, np.float32)}  # fmt: skip
     frames = [frame((6, "mug_a"), (4, "can_b")), frame((6, "mug_a"), (0, "distractor_c"))]
     dataset = SceneTargetDataset(frames, codes)
-    got = dataset.instance_embeddings()
+    classes, got = dataset.instance_embeddings()
     # one row per appearance of an object of classes 1..6; no test instance, no distractor
     assert got.shape == (3, 4) and np.allclose(got.mean(0), 5.0 / 3.0)
-    assert SceneTargetDataset(frames, None).instance_embeddings().shape == (0, 0)
+    assert sorted(classes.tolist()) == [4, 6, 6]
+    none_classes, none_codes = SceneTargetDataset(frames, None).instance_embeddings()
+    assert none_classes.shape == (0,) and none_codes.shape == (0, 0)
 
     module = SceneGraspModule(net_config={"embedding_dim": 4})
     module._fit_embedding_mean(dataset)
@@ -439,6 +441,10 @@ def test_instance_embeddings_are_the_training_objects_codes_and_fit_the_network_
     module.net.embedding_mean.fill_(0.5)
     module._fit_embedding_mean(dataset)  # fitted already (resumed, or init_from): kept
     assert torch.allclose(module.net.embedding_mean, torch.full((4,), 0.5))
+    by_class = SceneGraspModule(net_config={"embedding_dim": 4, "embedding_start": "class_mean"})
+    by_class._fit_embedding_mean(dataset)
+    rows = by_class.net.embedding_class_mean[:, 0].tolist()  # mugs 1, cans 3, the rest the mean
+    assert rows == pytest.approx([5 / 3, 5 / 3, 5 / 3, 5 / 3, 3.0, 5 / 3, 1.0])
     public = SceneGraspModule(net_config={"embedding_dim": 4, "embedding_start": "random"})
     public._fit_embedding_mean(dataset)  # the public code's start predicts codes directly
     assert not public.net.embedding_mean_fitted and not public.net.embedding_mean.any()

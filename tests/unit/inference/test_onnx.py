@@ -120,17 +120,22 @@ def test_onnx_handles_other_image_sizes(exported):
     assert outputs["heatmap"].shape[-2:] == (70, 100)
 
 
-def test_a_cell_class_head_is_exported_and_cropped_like_the_cell_maps(tmp_path):
+@pytest.mark.parametrize("option", [{"class_head": "cell"}, {"embedding_start": "class_mean"}])
+def test_the_class_options_export_and_crop_like_the_cell_maps(option, tmp_path):
     torch.manual_seed(0)
-    net = SceneGraspNet(preset_config("fast", embedding_dim=32, class_head="cell")).eval()
+    net = SceneGraspNet(preset_config("fast", embedding_dim=32, **option)).eval()
+    net.fit_embedding_mean(torch.randn(12, 32), torch.arange(12) % 6 + 1)
     torch_predictor = Predictor(net, _small_ae(), train_camera=CAMERA, resample=False)
     export_predictor(torch_predictor, tmp_path, height=H, width=W, check_sizes=[(H, W)])
     onnx_predictor = Predictor.from_onnx(tmp_path, resample=False)
     rgb, depth, K = synthetic_frame(70, 100)  # padded to 96 x 128, cropped back
     maps = [p.network_outputs(p.prepare(rgb, depth, K)) for p in (torch_predictor, onnx_predictor)]
-    for outputs in maps:
-        assert outputs["cell_class"].shape == (1, 7, 9, 13)  # ceil(70 / 8) x ceil(100 / 8)
-    _assert_close(maps[1]["cell_class"].numpy(), maps[0]["cell_class"].numpy(), "cell_class")
+    keys = ("embedding", "cell_class") if "class_head" in option else ("embedding",)
+    assert ("cell_class" in maps[1]) == ("class_head" in option)
+    for key in keys:
+        for outputs in maps:
+            assert outputs[key].shape[-2:] == (9, 13), key  # ceil(70 / 8) x ceil(100 / 8)
+        _assert_close(maps[1][key].numpy(), maps[0][key].numpy(), key)
 
 
 def test_direction_differences_are_weighted_by_their_conditioning():

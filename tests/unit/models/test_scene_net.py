@@ -454,3 +454,44 @@ def test_a_cell_class_head_adds_stride_8_logits_and_leaves_the_other_starts(shar
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in train.cell_heads.parameters())
     with pytest.raises(ValueError, match="class_head"):
         SceneGraspNetConfig(class_head="pixel")
+
+
+@pytest.mark.parametrize("class_head", ["segmentation", "cell"])
+def test_a_class_mean_origin_weights_each_classes_mean_code_by_the_cells_class_belief(class_head):
+    net = _tiny("fast", embedding_start="class_mean", class_head=class_head).eval()
+    gen = torch.Generator().manual_seed(2)
+    codes = torch.randn(30, 16, generator=gen)
+    classes = torch.tensor([1, 2, 2, 5] * 7 + [1, 1])  # classes 3, 4 and 6 have no codes
+    net.fit_embedding_mean(codes, classes)
+    means = net.embedding_class_mean
+    for c in range(7):
+        want = codes[classes == c].mean(0) if (classes == c).any() else codes.mean(0)
+        torch.testing.assert_close(means[c], want)
+    with torch.no_grad():
+        out = net(*_inputs(1))
+        residual = net.cell_heads(
+            [torch.relu(p) for p in net.fpn(net.trunk(torch.cat((
+                net.rgb_stem((_inputs(1)[0] - net.rgb_mean) / net.rgb_std),
+                net.depth_stem(_inputs(1)[1] / net.config.depth_scale)), dim=1)))][-3:]
+        )[0]  # fmt: skip
+    logits = out["cell_class"] if class_head == "cell" else None
+    for i in range(H // 8):  # slow loop: each cell's object-class softmax times the class means
+        for j in range(W // 8):
+            if logits is None:
+                cell = out["segmentation"][0, :, 8 * i : 8 * i + 8, 8 * j : 8 * j + 8].mean((1, 2))
+            else:
+                cell = logits[0, :, i, j]
+            p = torch.softmax(cell[1:], dim=0)
+            want = residual[0, :, i, j] + (p[:, None] * means[1:]).sum(0)
+            torch.testing.assert_close(out["embedding"][0, :, i, j], want, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="class ids"):
+        net.fit_embedding_mean(codes)
+
+
+def test_the_class_mean_origin_passes_no_gradient_to_the_class_logits():
+    net = _tiny("fast", embedding_start="class_mean").train()
+    net.fit_embedding_mean(torch.randn(8, 16), torch.arange(8) % 6 + 1)
+    net(*_inputs(1))["embedding"].sum().backward()
+    grads = [p.grad for p in net.dense_heads.parameters()]  # the segmentation is read, not trained
+    assert all(g is None or torch.count_nonzero(g) == 0 for g in grads)
+    assert net.cell_heads.merges[0].predictor.weight.grad.abs().sum() > 0

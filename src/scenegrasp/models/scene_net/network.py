@@ -93,7 +93,7 @@ SCALE_ENCODINGS: tuple[str, ...] = ("class_prior", "apparent")
 #: What the NOCS-map fit gives a detection (``nocs_pose``).
 NOCS_POSES: tuple[str, ...] = ("rotation", "all")
 #: How the embedding channels start (:class:`SceneGraspNetConfig`).
-EMBEDDING_STARTS: tuple[str, ...] = ("mean", "random")
+EMBEDDING_STARTS: tuple[str, ...] = ("mean", "class_mean", "random")
 #: Where a detection's class is read (:class:`SceneGraspNetConfig`).
 CLASS_HEADS: tuple[str, ...] = ("segmentation", "cell")
 
@@ -140,8 +140,11 @@ class SceneGraspNetConfig:
         nocs_pose: what that fit gives a detection: ``"rotation"`` (t and scale stay the pose
             head's) or ``"all"`` (rotation, translation and scale).
         embedding_start: ``"mean"`` (the embedding channels start near zero, as residuals from
-            the mean training code, the ``embedding_mean`` buffer fitted when training starts)
-            or ``"random"`` (the public code's He-normal start, predicting the code directly).
+            the mean training code, the ``embedding_mean`` buffer fitted when training starts),
+            ``"class_mean"`` (residuals from the mean training code of each cell's class, the
+            ``embedding_class_mean`` rows weighted by the network's own class probabilities
+            there, held constant for the gradient) or ``"random"`` (the public code's
+            He-normal start, predicting the code directly).
         class_head: where decoding reads a detection's class: ``"segmentation"`` (the paper:
             the dense segmentation logits around the peak) or ``"cell"`` (a ``cell_class``
             output of the stride-8 heads, which read the coarser, wider-context levels p3-p5,
@@ -300,6 +303,7 @@ class SceneGraspNet(nn.Module):
     scale_prior_count: Tensor
     embedding_mean: Tensor
     embedding_mean_count: Tensor
+    embedding_class_mean: Tensor
 
     def __init__(self, config: SceneGraspNetConfig | Mapping[str, Any] | None = None) -> None:
         super().__init__()
@@ -356,6 +360,10 @@ class SceneGraspNet(nn.Module):
         # objects it was fitted on (0: not fitted yet, zeros); see fit_embedding_mean
         self.register_buffer("embedding_mean", torch.zeros(config.embedding_dim))
         self.register_buffer("embedding_mean_count", torch.zeros((), dtype=torch.long))
+        if config.embedding_start == "class_mean":  # one row per class id, background's unused
+            self.register_buffer(
+                "embedding_class_mean", torch.zeros(config.num_classes, config.embedding_dim)
+            )
         self.register_buffer("rgb_mean", torch.tensor(config.rgb_mean).view(1, 3, 1, 1))
         self.register_buffer("rgb_std", torch.tensor(config.rgb_std).view(1, 3, 1, 1))
         self._init_weights()
@@ -397,8 +405,10 @@ class SceneGraspNet(nn.Module):
         """Whether :meth:`fit_embedding_mean` has run (or the weights came from a checkpoint)."""
         return int(self.embedding_mean_count) > 0
 
-    def fit_embedding_mean(self, codes: Tensor) -> None:
-        """Set the embedding channels' origin to the mean of (N, E) training embeddings.
+    def fit_embedding_mean(self, codes: Tensor, class_id: Tensor | None = None) -> None:
+        """Set the embedding channels' origin to the mean of (N, E) training embeddings, and
+        for ``embedding_start="class_mean"`` each class's origin to the mean of its codes
+        (``class_id`` (N,); a class without codes gets the overall mean).
 
         The channels start near zero (:meth:`_init_weights`), so a fresh network predicts the
         mean shape code from its first step, instead of random codes several times larger than
@@ -409,8 +419,21 @@ class SceneGraspNet(nn.Module):
                 f"fit_embedding_mean needs (N, {self.embedding_mean.shape[0]}) codes with N > 0, "
                 f"got {tuple(codes.shape)}"
             )
-        self.embedding_mean.copy_(codes.to(self.embedding_mean).mean(dim=0))
+        codes = codes.to(self.embedding_mean)
+        self.embedding_mean.copy_(codes.mean(dim=0))
         self.embedding_mean_count.fill_(len(codes))
+        if self.config.embedding_start != "class_mean":
+            return
+        if class_id is None or tuple(class_id.shape) != (len(codes),):
+            raise ValueError(
+                f"the class_mean embedding start needs the (N,) = ({len(codes)},) class ids of "
+                "the codes"
+            )
+        means = self.embedding_mean.expand_as(self.embedding_class_mean).clone()
+        for c in torch.unique(class_id).tolist():
+            if 0 <= c < means.shape[0]:
+                means[c] = codes[class_id.to(codes.device) == c].mean(dim=0)
+        self.embedding_class_mean.copy_(means)
 
     def pose_decoding(self, depth: Tensor, intrinsics: Tensor | Any) -> PoseAnchor | None:
         """What decoding this network's outputs for ``depth`` (B, 1, H, W) needs (see
@@ -460,7 +483,7 @@ class SceneGraspNet(nn.Module):
         assert isinstance(first, nn.Conv2d) and first.bias is not None
         with torch.no_grad():
             first.bias[0] = -math.log((1.0 - HEATMAP_PRIOR) / HEATMAP_PRIOR)
-        if self.config.embedding_start == "mean":
+        if self.config.embedding_start != "random":
             self._init_embedding_residual()
         if self.config.pose_encoding == "anchored":
             self._init_anchored_pose()
@@ -490,6 +513,18 @@ class SceneGraspNet(nn.Module):
             predictor.bias[pose] = 0.0
             predictor.bias[pose.start : pose.start + r] = identity
 
+    def _embedding_origin(self, segmentation: Tensor, cell_class: list[Tensor]) -> Tensor:
+        """What the embedding channels are residuals from: (1, E, 1, 1) the mean code, or for
+        ``"class_mean"`` (B, E, H/8, W/8) the class means weighted by each cell's object-class
+        probabilities (of the cell class head, else of the segmentation averaged over the
+        cell), without a gradient into those logits."""
+        if self.config.embedding_start != "class_mean":
+            return self.embedding_mean.view(1, -1, 1, 1)
+        logits = cell_class[0] if cell_class else F.avg_pool2d(segmentation, CELL_STRIDE)
+        weights = torch.softmax(logits.detach()[:, 1:], dim=1)  # (B, C - 1, h, w), no background
+        origin = weights.permute(0, 2, 3, 1) @ self.embedding_class_mean[1:]  # (B, h, w, E)
+        return origin.permute(0, 3, 1, 2)
+
     def forward(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
         """(B, 3, H, W) RGB in [0, 1] and (B, 1, H, W) depth (m) -> the maps of :data:`OUTPUT_KEYS`.
 
@@ -505,7 +540,7 @@ class SceneGraspNet(nn.Module):
         pyramid = [F.relu(p) for p in self.fpn(self.trunk(stem))]
         heatmap_logits, segmentation, depth_out, *nocs = self.dense_heads(pyramid)
         embedding, *cell_class, pose = self.cell_heads(pyramid[-3:])
-        embedding = embedding + self.embedding_mean.view(1, -1, 1, 1)
+        embedding = embedding + self._embedding_origin(segmentation, cell_class)
         return {
             "heatmap_logits": heatmap_logits,
             "heatmap": torch.sigmoid(heatmap_logits),
