@@ -10,8 +10,9 @@
 # same time; the checkpoint records that camera and the predictor resamples any image into it.
 # Time: 1.0 s per step of 8 frames on 2 unshared cores (36 epochs of 125 steps ~ 1 h 30 min with
 # validation); max_time caps the run at 1 h 45 min (the recipe's 2 h less testing), max_epochs
-# sets the learning-rate decay. On a shared machine the cap ends it earlier (3,862 steps, 31
-# epochs: experiments/results/stage2_cpu/wall_clock.txt). Resume a killed run with hydra.run.dir=<run folder>. The
+# sets the learning-rate decay. On 2 idle cores it fits all 36 epochs in 1 h 39 min
+# (experiments/results/stage2_cpu/wall_clock.txt); on a shared machine the cap ends it earlier.
+# Resume a killed run with hydra.run.dir=<run folder>. The
 # paper-quality run wants scene_net=paper trainer=gpu data.batch_size=64 data.camera=null
 # trainer.max_epochs=<many>.
 data:

@@ -69,6 +69,7 @@ scene_net:
     scale_encoding: class_prior
     nocs_head: false
     nocs_pose: rotation
+    embedding_start: mean
     depth_scale: 0.255
     rgb_mean:
     - 0.485
@@ -82,9 +83,10 @@ scene_net:
 loss:
   heatmap_weight: 100.0
   heatmap_loss: mse
-  embedding_weight: 0.1
+  embedding_weight: 1.0
   pose_weight: 10.0
   segmentation_weight: 1.0
+  segmentation_balance: class
   depth_weight: 1.0
   depth_beta: 1.0
   depth_min: 0.0
