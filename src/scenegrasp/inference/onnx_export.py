@@ -151,7 +151,7 @@ def _export(module: nn.Module, args: tuple[Tensor, ...], path: Path, inputs: Seq
 def export_scene_net(net: SceneGraspNet, path: str | os.PathLike[str], height: int = 480,
                      width: int = 640, opset: int = DEFAULT_OPSET) -> Path:  # fmt: skip
     """Write ``net`` (eval mode) to ``path`` with dynamic batch, H and W; traced at H x W."""
-    from scenegrasp.models.scene_net.network import SIZE_DIVISOR
+    from scenegrasp.models.scene_net.network import CELL_OUTPUTS, SIZE_DIVISOR
 
     if height % SIZE_DIVISOR or width % SIZE_DIVISOR:
         raise ExportError(f"export size must be multiples of {SIZE_DIVISOR}, got {height}x{width}")
@@ -159,11 +159,8 @@ def export_scene_net(net: SceneGraspNet, path: str | os.PathLike[str], height: i
     depth = 0.4 + torch.rand(1, 1, height, width)
     spatial = {0: "batch", 2: "height", 3: "width"}
     cells = {0: "batch", 2: "cell_height", 3: "cell_width"}
-    dynamic = {"rgb": spatial, "depth": spatial, "heatmap": spatial, "segmentation": spatial,
-               "embedding": cells, "pose": cells, "nocs": spatial,
-               "cell_class": cells}  # fmt: skip
     names = net_outputs(net.config)
-    dynamic = {k: v for k, v in dynamic.items() if k in (*names, "rgb", "depth")}
+    dynamic = {k: cells if k in CELL_OUTPUTS else spatial for k in ("rgb", "depth", *names)}
     out = Path(path)
     _export(_NetGraph(net).eval(), (rgb, depth), out, ("rgb", "depth"), names, dynamic, opset)
     return out

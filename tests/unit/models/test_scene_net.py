@@ -469,11 +469,13 @@ def test_a_class_mean_origin_weights_each_classes_mean_code_by_the_cells_class_b
         torch.testing.assert_close(means[c], want)
     with torch.no_grad():
         out = net(*_inputs(1))
-        residual = net.cell_heads(
-            [torch.relu(p) for p in net.fpn(net.trunk(torch.cat((
-                net.rgb_stem((_inputs(1)[0] - net.rgb_mean) / net.rgb_std),
-                net.depth_stem(_inputs(1)[1] / net.config.depth_scale)), dim=1)))][-3:]
-        )[0]  # fmt: skip
+    # the residual: the same weights in a network whose origin is zero
+    plain = _tiny("fast", class_head=class_head).eval()
+    state = {k: v for k, v in net.state_dict().items() if k != "embedding_class_mean"}
+    plain.load_state_dict(state)
+    plain.embedding_mean.zero_()
+    with torch.no_grad():
+        residual = plain(*_inputs(1))["embedding"]
     logits = out["cell_class"] if class_head == "cell" else None
     for i in range(H // 8):  # slow loop: each cell's object-class softmax times the class means
         for j in range(W // 8):
