@@ -16,3 +16,4 @@ depth_min: 0.0               # depth pixels with target > this count
 ignore_index: -100           # segmentation label left out of the CE
 nocs_weight: 3.0             # L1 of the NOCS map on the instances' pixels (scene_net nocs_head only)
 cell_class_weight: 1.0       # CE of the cell class logits (scene_net class_head=cell only)
+yaw_weight: 1.0              # CE + residual L1 of the yaw bins (scene_net yaw_bins > 0 only)

@@ -29,6 +29,7 @@ config:
   nocs_pose: rotation               # what that fit gives: rotation | all (rotation, t, scale)
   embedding_start: mean              # mean (residuals from the mean code) | class_mean (from its class's) | random (public)
   class_head: segmentation           # segmentation (paper: logits around the peak) | cell (stride-8 logits)
+  yaw_bins: 0                        # K > 0: yaw of camera, laptop, mug from K bins + residuals; 0: the rotation channels
   depth_scale: 0.255                # input depth / 0.255 m (as the paper preset)
   rgb_mean: [0.485, 0.456, 0.406]   # ImageNet, on RGB in [0, 1]
   rgb_std: [0.229, 0.224, 0.225]

@@ -81,11 +81,12 @@ NET_OUTPUTS = ("heatmap", "segmentation", "embedding", "pose")
 
 def net_outputs(config: Any) -> tuple[str, ...]:
     """The exported outputs of a network with ``config``: :data:`NET_OUTPUTS`, ``nocs`` when it
-    has a NOCS head (the decoder fits rotations to it) and ``cell_class`` when it has a cell
-    class head (the decoder reads classes there)."""
+    has a NOCS head (the decoder fits rotations to it), ``cell_class`` when it has a cell
+    class head (the decoder reads classes there) and ``yaw`` when it has yaw bins."""
     nocs = ("nocs",) if getattr(config, "nocs_head", False) else ()
     cell_class = ("cell_class",) if getattr(config, "class_head", "") == "cell" else ()
-    return (*NET_OUTPUTS, *nocs, *cell_class)
+    yaw = ("yaw",) if getattr(config, "yaw_bins", 0) else ()
+    return (*NET_OUTPUTS, *nocs, *cell_class, *yaw)
 
 
 DECODER_OUTPUTS = ("points", "grasp_logit", "width_logits", "baseline", "approach")

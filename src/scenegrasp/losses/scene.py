@@ -10,6 +10,7 @@
       + w_nocs * masked L1(nocs, NOCS map; nocs_mask)                      (x3, NOCS head only)
       + w_cell_class * cross-entropy(cell_class logits, class of each cell's centre pixel)
                                                                           (x1, class_head="cell")
+      + w_yaw * (cross-entropy(yaw bins) + L1(bin residual)), cells with a yaw   (x1, yaw_bins > 0)
 
 Decisions:
 
@@ -40,6 +41,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from scenegrasp.losses.yaw_bins import yaw_bin_loss
 from scenegrasp.models.scene_net.decode import CELL_STRIDE
 from scenegrasp.models.scene_net.pose_anchor import (
     PoseAnchor,
@@ -74,7 +76,7 @@ SEGMENTATION_BALANCES = ("pixel", "class")
 HEATMAP_LOSSES = ("mse", "focal")
 #: The weighted terms :func:`scene_loss` returns besides ``"loss"`` (their sum).
 LOSS_TERMS = ("loss_heatmap", "loss_embedding", "loss_pose", "loss_segmentation", "loss_depth",
-              "loss_nocs", "loss_cell_class")  # fmt: skip
+              "loss_nocs", "loss_cell_class", "loss_yaw")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,8 @@ class SceneLossConfig:
             NOCS head, 0 otherwise).
         cell_class_weight: of the ``cell_class`` cross-entropy (only for a network with
             ``class_head="cell"``, 0 otherwise), reduced as ``segmentation_balance`` says.
+        yaw_weight: of the yaw-bin term (:func:`~scenegrasp.losses.yaw_bins.yaw_bin_loss`; only
+            for a network with ``yaw_bins > 0``, 0 otherwise).
     """
 
     heatmap_weight: float = 100.0
@@ -113,10 +117,12 @@ class SceneLossConfig:
     ignore_index: int = -100
     nocs_weight: float = 3.0
     cell_class_weight: float = 1.0
+    yaw_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("heatmap_weight", "embedding_weight", "pose_weight", "segmentation_weight",
-                     "depth_weight", "depth_min", "nocs_weight", "cell_class_weight"):  # fmt: skip
+                     "depth_weight", "depth_min", "nocs_weight", "cell_class_weight",
+                     "yaw_weight"):  # fmt: skip
             value = float(getattr(self, name))
             if not value >= 0:
                 raise ValueError(f"loss.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -377,6 +383,7 @@ def scene_loss(
         * cell_class_loss(
             outputs, batch["segmentation"], CELL_STRIDE, cfg.ignore_index, cfg.segmentation_balance
         ),
+        "loss_yaw": cfg.yaw_weight * yaw_bin_loss(outputs, batch),
     }
     result: dict[str, Tensor] = {"loss": torch.stack(list(terms.values())).sum(), **terms}
     r = target.shape[1] - 4

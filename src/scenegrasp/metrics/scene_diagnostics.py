@@ -117,9 +117,12 @@ class SceneDiagnostics:
         cell_u = (centre[:, 0].round().long() // self.stride).clamp(0, w - 1)
         channels = pose_map.permute(0, 2, 3, 1)[b_idx.to(pose_map.device), cell_v, cell_u]
         gt_class = batch["gt_class_id"][b_idx, m_idx].to(pose_map.device)
+        yaw = outputs.get("yaw")
+        if yaw is not None:
+            yaw = yaw.detach().permute(0, 2, 3, 1)[b_idx.to(pose_map.device), cell_v, cell_u]
         parts = pose_from_channels(channels, b_idx.to(pose_map.device), cell_v, cell_u,
                                    self.representation, anchor, self.stride,
-                                   class_id=gt_class)  # fmt: skip
+                                   class_id=gt_class, yaw=yaw)  # fmt: skip
         gt = {
             "class_id": batch["gt_class_id"][b_idx, m_idx].cpu().numpy(),
             "rotation": batch["gt_rotation_raw"][b_idx, m_idx].double().cpu().numpy(),

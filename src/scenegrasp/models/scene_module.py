@@ -382,10 +382,12 @@ class SceneGraspModule(pl.LightningModule):
             spec["total_steps"] = max(total, 1)
         if "warmup_epochs" in spec:
             epochs = float(spec.pop("warmup_epochs") or 0.0)
-            per_epoch = total / max(int(trainer.max_epochs or 1), 1)
-            if trainer.max_epochs is None or trainer.max_epochs < 0:
-                batches = trainer.num_training_batches
-                per_epoch = batches / max(trainer.accumulate_grad_batches, 1)
+            # an epoch's optimizer steps (estimated_stepping_batches has set up the loader);
+            # not total / max_epochs, which max_steps can cut short
+            batches = float(trainer.num_training_batches)
+            per_epoch = batches / max(trainer.accumulate_grad_batches, 1)
+            if not math.isfinite(per_epoch):  # an iterable loader without a length
+                per_epoch = total / max(int(trainer.max_epochs or 1), 1)
             spec["warmup_steps"] = min(round(epochs * per_epoch), spec["total_steps"])
         return spec
 

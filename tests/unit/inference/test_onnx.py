@@ -120,7 +120,9 @@ def test_onnx_handles_other_image_sizes(exported):
     assert outputs["heatmap"].shape[-2:] == (70, 100)
 
 
-@pytest.mark.parametrize("option", [{"class_head": "cell"}, {"embedding_start": "class_mean"}])
+@pytest.mark.parametrize(
+    "option", [{"class_head": "cell"}, {"embedding_start": "class_mean"}, {"yaw_bins": 4}]
+)
 def test_the_class_options_export_and_crop_like_the_cell_maps(option, tmp_path):
     torch.manual_seed(0)
     net = SceneGraspNet(preset_config("fast", embedding_dim=32, **option)).eval()
@@ -130,8 +132,9 @@ def test_the_class_options_export_and_crop_like_the_cell_maps(option, tmp_path):
     onnx_predictor = Predictor.from_onnx(tmp_path, resample=False)
     rgb, depth, K = synthetic_frame(70, 100)  # padded to 96 x 128, cropped back
     maps = [p.network_outputs(p.prepare(rgb, depth, K)) for p in (torch_predictor, onnx_predictor)]
-    keys = ("embedding", "cell_class") if "class_head" in option else ("embedding",)
+    keys = ("embedding", *(k for k in ("cell_class", "yaw") if k in maps[0]))
     assert ("cell_class" in maps[1]) == ("class_head" in option)
+    assert ("yaw" in maps[1]) == ("yaw_bins" in option)
     for key in keys:
         for outputs in maps:
             assert outputs[key].shape[-2:] == (9, 13), key  # ceil(70 / 8) x ceil(100 / 8)

@@ -9,6 +9,7 @@ import torch
 
 from scenegrasp.metrics.scene_diagnostics import POSE_DIAGNOSTIC_KEYS, SceneDiagnostics
 from scenegrasp.models.scene_net.decode import Detections
+from scenegrasp.models.scene_net.yaw_bins import yaw_angle
 
 H, W, S = 32, 48, 8
 
@@ -138,3 +139,20 @@ def test_embedding_errors_beside_the_class_mean_guess():
     got = diag.compute()
     assert got["gtcell_embedding_l1"] == pytest.approx(0.0)
     assert got["const_embedding_l1"] == pytest.approx(1.0)
+
+
+def test_the_centre_cell_pose_takes_the_yaw_bins_where_the_network_has_them():
+    batch, outputs = _batch_and_outputs()
+    yaw = torch.zeros(1, 8, H // S, W // S)  # 4 bins: bin 2 (yaw pi) everywhere, no residual
+    yaw[0, 2] = 5.0
+    diag = SceneDiagnostics()
+    diag.update({**outputs, "yaw": yaw}, batch, [_detections(0.0)], anchor=None)
+    got = diag.compute()
+    # the camera's yaw, whatever it was, is now off by pi minus its own: about its up axis only
+    want = yaw_angle(
+        batch["gt_rotation_raw"][0, :1].double(), batch["gt_translation"][0, :1].double()
+    )
+    assert got["gtcell_rot_nonsym_deg"] == pytest.approx(
+        math.degrees(abs(math.pi - abs(float(want[0])))), abs=1e-3
+    )
+    assert got["gtcell_rot_sym_deg"] == pytest.approx(0.0, abs=1e-4)  # the bottle is untouched

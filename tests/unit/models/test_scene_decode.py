@@ -22,6 +22,7 @@ from scenegrasp.models.scene_net.decode import (
     window_class,
 )
 from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
+from scenegrasp.models.scene_net.yaw_bins import yaw_angle, yaw_bin_targets
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
 
 H, W, E = 64, 96, 8
@@ -304,6 +305,29 @@ def test_a_cell_class_head_decides_the_class_at_the_peaks_cell():
     assert dets.class_id.tolist() == [4, 4]  # the background one is dropped
     with pytest.raises(ValueError, match="cell_class must have shape"):
         decode_batch(dict(out, cell_class=cells[:, :6]), "9d")
+
+
+def test_yaw_bins_set_the_yaw_of_the_classes_without_a_symmetry_axis():
+    objects = _objects("9d")[:3]  # classes 2 (bowl: symmetric), 6 (mug), 3 (camera)
+    out = _outputs([objects], "9d")
+    (plain,) = decode_batch(out, "9d")
+    bins, target = 8, 2.0
+    index, residual = yaw_bin_targets(torch.tensor([target]), bins)
+    yaw = torch.zeros(1, 2 * bins, H // 8, W // 8)
+    yaw[0, index] = 5.0
+    yaw[0, bins:] = residual
+    (dets,) = decode_batch({**out, "yaw": yaw}, "9d")
+    assert dets.class_id.tolist() == plain.class_id.tolist() == [2, 6, 3]
+    assert torch.allclose(dets.rotation[0], plain.rotation[0])  # the bowl keeps its rotation
+    got = yaw_angle(dets.rotation[1:].double(), dets.translation[1:].double())
+    assert torch.allclose(got, torch.full((2,), target, dtype=torch.float64), atol=1e-5)
+    assert torch.allclose(dets.rotation[1:, :, 1], plain.rotation[1:, :, 1], atol=1e-6)  # up
+    assert torch.equal(dets.translation, plain.translation)
+    yaw[0, 0, objects[1]["centre"][0] // 8, objects[1]["centre"][1] // 8] = float("nan")
+    (dropped,) = decode_batch({**out, "yaw": yaw}, "9d")
+    assert dropped.class_id.tolist() == [2, 3]  # a non-finite yaw drops the detection
+    with pytest.raises(ValueError, match="yaw must have shape"):
+        decode_batch({**out, "yaw": yaw[:, :7]}, "9d")
 
 
 def test_read_objects_peaks_on_the_border():

@@ -457,6 +457,34 @@ def test_a_cell_class_head_adds_stride_8_logits_and_leaves_the_other_starts(shar
 
 
 @pytest.mark.parametrize("class_head", ["segmentation", "cell"])
+@pytest.mark.parametrize("shared_heads", [True, False])
+def test_yaw_bins_add_a_stride_8_output_that_starts_uniform(shared_heads, class_head):
+    net = _tiny("fast", yaw_bins=6, shared_heads=shared_heads, class_head=class_head).eval()
+    plain = _tiny("fast", shared_heads=shared_heads, class_head=class_head).eval()
+    with torch.no_grad():
+        out, base = net(*_inputs(2)), plain(*_inputs(2))
+    extra = ("cell_class",) if class_head == "cell" else ()
+    assert tuple(out) == (*OUTPUT_KEYS, *extra, "yaw") and "yaw" not in base
+    assert out["yaw"].shape == (2, 12, H // 8, W // 8)
+    # near-uniform bins, near-zero residuals: the yaw rows of the predictors start near zero
+    weights = torch.cat([m.predictor.weight for m in net.cell_heads.merges])
+    biases = torch.cat([m.predictor.bias for m in net.cell_heads.merges])
+    rows = slice(len(biases) - 13 - 12, len(biases) - 13)  # 12 yaw rows, then the 13 pose rows
+    assert weights[rows].abs().max() < 1e-3 and torch.all(biases[rows] == 0)
+    assert out["yaw"].abs().max() < 0.1
+    identity = torch.eye(3).reshape(9, 1, 1)
+    assert (out["pose"][:, :9] - identity).abs().max() < 1e-2  # the pose start is unchanged
+    for key in (*OUTPUT_KEYS, *extra):
+        assert out[key].shape == base[key].shape, key
+    train = _tiny("fast", yaw_bins=6, shared_heads=shared_heads, class_head=class_head).train()
+    train(*_inputs(2))["yaw"].sum().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in train.cell_heads.parameters())
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="yaw_bins"):
+            SceneGraspNetConfig(yaw_bins=bad)
+
+
+@pytest.mark.parametrize("class_head", ["segmentation", "cell"])
 def test_a_class_mean_origin_weights_each_classes_mean_code_by_the_cells_class_belief(class_head):
     net = _tiny("fast", embedding_start="class_mean", class_head=class_head).eval()
     gen = torch.Generator().manual_seed(2)

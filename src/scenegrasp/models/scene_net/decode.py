@@ -50,7 +50,9 @@ Decisions:
   :func:`~scenegrasp.models.scene_net.pose_anchor.decode_anchor`). ``anchor=None``: the
   paper's absolute channels, read as they are (metres, raw embeddings, not the public code's
   x100). A network with a NOCS head gets its rotation (or its whole pose) from the fit of
-  :mod:`~scenegrasp.models.scene_net.nocs_fit` where that fit succeeds.
+  :mod:`~scenegrasp.models.scene_net.nocs_fit` where that fit succeeds. A network with yaw
+  bins (``yaw`` in the outputs) gives the classes without a symmetry axis the yaw of the best
+  bin at the peak's cell (:mod:`~scenegrasp.models.scene_net.yaw_bins`).
 * **Grasps** (:func:`to_camera`): the decoder's contact point in metres is ``s p`` (canonical
   ``p``), in the camera frame ``c = t + R s p``; approach and baseline are directions, rotated by
   ``R`` only; the width is metric (the decoder conditions on the metric scale). The pose is
@@ -81,6 +83,7 @@ from scenegrasp.models.scene_net.pose_anchor import (
     scale_reference,
 )
 from scenegrasp.models.scene_net.rotation import rotation_channels
+from scenegrasp.models.scene_net.yaw_bins import apply_yaw_bins
 from scenegrasp.models.shape_grasp_ae import ShapeGraspOutput
 
 __all__ = [
@@ -311,12 +314,15 @@ def read_objects(
     cell_u = (u // stride).clamp(0, pose_map.shape[2] - 1)
     embedding = embedding_map[:, cell_v, cell_u].T
     pose = pose_map[:, cell_v, cell_u].T
+    yaw = outputs["yaw"][image_index][:, cell_v, cell_u].T if "yaw" in outputs else None
     finite = torch.isfinite(embedding).all(dim=1) & torch.isfinite(pose).all(dim=1)
+    if yaw is not None:
+        finite &= torch.isfinite(yaw).all(dim=1)
     # The SVD raises on non-finite input: zero those rows (they are dropped below) first.
     pose = torch.where(finite[:, None], pose, torch.zeros_like(pose))
     batch = torch.full_like(cell_v, image_index)
     rotation, translation, scale = pose_from_channels(
-        pose, batch, cell_v, cell_u, representation, anchor, stride, onnx_safe, class_id
+        pose, batch, cell_v, cell_u, representation, anchor, stride, onnx_safe, class_id, yaw
     )
     finite &= torch.isfinite(translation).all(dim=1) & torch.isfinite(scale)
     if anchor is not None and anchor.nocs_pose is not None and len(pose) > 0:
@@ -393,19 +399,28 @@ def pose_from_channels(
     stride: int = CELL_STRIDE,
     onnx_safe: bool = False,
     class_id: Tensor | None = None,
+    yaw: Tensor | None = None,
 ) -> PoseParts:
     """(N, R + 4) pose channels read at N cells (image ``batch``, row ``cell_v``, column
     ``cell_u``) -> camera-frame rotation (N, 3, 3), translation (N, 3) m, scale (N,) m.
 
     ``anchor``: the input depth and intrinsics of an ``"anchored"`` network; ``None``: the
-    channels are absolute. ``class_id`` (N,): the objects' classes (for a scale prior).
+    channels are absolute. ``class_id`` (N,): the objects' classes (for a scale prior and the
+    yaw bins). ``yaw`` (N, 2K): the ``yaw`` channels at the same cells, if the network has them.
     """
     if anchor is None or not anchor.anchored:
-        return split_pose(pose, representation, onnx_safe=onnx_safe)
-    z_anchor = anchor_depth(anchor.depth, batch, cell_v, cell_u, stride)
-    k = anchor.intrinsics.to(pose.dtype)[batch]
-    return decode_anchored(pose, cell_v, cell_u, z_anchor, k, stride, representation, onnx_safe,
-                           scale_reference(anchor, class_id))  # fmt: skip
+        parts = split_pose(pose, representation, onnx_safe=onnx_safe)
+    else:
+        z_anchor = anchor_depth(anchor.depth, batch, cell_v, cell_u, stride)
+        k = anchor.intrinsics.to(pose.dtype)[batch]
+        parts = decode_anchored(pose, cell_v, cell_u, z_anchor, k, stride, representation,
+                                onnx_safe, scale_reference(anchor, class_id))  # fmt: skip
+    if yaw is None:
+        return parts
+    if class_id is None:
+        raise ValueError("decoding yaw bins needs the objects' class ids")
+    rotation = apply_yaw_bins(parts.rotation, parts.translation, yaw, class_id)
+    return PoseParts(rotation, parts.translation, parts.scale)
 
 
 def window_class(segmentation: Tensor, v: Tensor, u: Tensor, radius: int) -> Tensor:
@@ -620,5 +635,12 @@ def _check_outputs(outputs: Mapping[str, Tensor], representation: str, stride: i
                 f"cell_class must have shape {expected} (the segmentation's classes at the pose "
                 f"map's cells), got {tuple(cell_class.shape)}"
             )
+    yaw = outputs.get("yaw")
+    if yaw is not None and (yaw.ndim != 4 or yaw.shape[0] != b or yaw.shape[1] % 2
+                            or yaw.shape[1] < 2 or yaw.shape[2:] != pose.shape[2:]):  # fmt: skip
+        raise ValueError(
+            f"yaw must have shape (B, 2K, h, w) = ({b}, 2K, {pose.shape[2]}, {pose.shape[3]}) "
+            f"(K bin logits and K residuals at the pose map's cells), got {tuple(yaw.shape)}"
+        )
     if emb.shape[2:] != pose.shape[2:]:
         raise ValueError(f"embedding {tuple(emb.shape)} and pose {tuple(pose.shape)} cells differ")

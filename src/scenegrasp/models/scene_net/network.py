@@ -24,6 +24,8 @@ key                shape                     meaning
 ``cell_class``     (B, num_classes, H/8,     class logits per cell (``class_head="cell"``
                    W/8)                      only): decoding reads the class here instead of
                                              from ``segmentation``
+``yaw``            (B, 2K, H/8, W/8)         yaw bin logits (K) and residuals (K)
+                                             (``yaw_bins = K > 0`` only)
 =================  ========================  =================================================
 
 H and W must be multiples of 32. Inputs are checked (``ValueError`` naming the tensor and the
@@ -82,7 +84,7 @@ SIZE_DIVISOR = 32
 #: Stride of ``embedding`` and ``pose``.
 CELL_STRIDE = 8
 #: The outputs at stride :data:`CELL_STRIDE` (the rest are full resolution).
-CELL_OUTPUTS: tuple[str, ...] = ("embedding", "pose", "cell_class")
+CELL_OUTPUTS: tuple[str, ...] = ("embedding", "pose", "cell_class", "yaw")
 PRESETS: tuple[str, ...] = ("paper", "fast")
 #: The heatmap's initial per-pixel value (the bias of its logit).
 HEATMAP_PRIOR = 0.1
@@ -149,6 +151,9 @@ class SceneGraspNetConfig:
             the dense segmentation logits around the peak) or ``"cell"`` (a ``cell_class``
             output of the stride-8 heads, which read the coarser, wider-context levels p3-p5,
             trained at every cell with the class of the cell's centre pixel).
+        yaw_bins: K > 0 adds a ``yaw`` output of 2K channels at stride 8 (K bin logits, K
+            residuals; :mod:`~scenegrasp.models.scene_net.yaw_bins`) whose best bin replaces the
+            regressed yaw of the classes without a symmetry axis; 0: the rotation channels alone.
         depth_scale: depth is divided by this (m) on input, and the depth head's output
             multiplied by it. 0.255: the public code feeds millimetres / 255.
         rgb_mean: per-channel mean subtracted from the [0, 1] RGB input (ImageNet).
@@ -183,6 +188,7 @@ class SceneGraspNetConfig:
     nocs_pose: str = "rotation"
     embedding_start: str = "mean"
     class_head: str = "segmentation"
+    yaw_bins: int = 0
     depth_scale: float = 0.255
     rgb_mean: tuple[float, ...] = IMAGENET_MEAN
     rgb_std: tuple[float, ...] = IMAGENET_STD
@@ -211,9 +217,9 @@ class SceneGraspNetConfig:
             "num_classes",
             "embedding_dim",
         )
-        for name in (*positive, "depth_refine_channels"):
+        for name in (*positive, "depth_refine_channels", "yaw_bins"):
             value = getattr(self, name)
-            minimum = 0 if name == "depth_refine_channels" else 1
+            minimum = 0 if name in ("depth_refine_channels", "yaw_bins") else 1
             if isinstance(value, bool) or int(value) != value or value < minimum:
                 raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
             object.__setattr__(self, name, int(value))
@@ -340,8 +346,9 @@ class SceneGraspNet(nn.Module):
         )
         # pose last: _init_anchored_pose finds its channels at the end of the last predictor
         cell_class = (config.num_classes,) if config.class_head == "cell" else ()
+        yaw = (2 * config.yaw_bins,) if config.yaw_bins else ()
         self.cell_heads = HeadGroup(
-            (config.embedding_dim, *cell_class, pose_channels(config.rotation)),
+            (config.embedding_dim, *cell_class, *yaw, pose_channels(config.rotation)),
             in_strides=(8, 16, 32),
             conv_channels=config.cell_head_channels,
             common_stride=CELL_STRIDE,
@@ -487,6 +494,8 @@ class SceneGraspNet(nn.Module):
             self._init_embedding_residual()
         if self.config.pose_encoding == "anchored":
             self._init_anchored_pose()
+        if self.config.yaw_bins:
+            self._init_yaw()
 
     def _init_embedding_residual(self) -> None:
         """Embedding channels start near zero: the code starts at ``embedding_mean``."""
@@ -512,6 +521,17 @@ class SceneGraspNet(nn.Module):
             predictor.weight[pose] = torch.randn_like(predictor.weight[pose]) * 1e-5
             predictor.bias[pose] = 0.0
             predictor.bias[pose.start : pose.start + r] = identity
+
+    def _init_yaw(self) -> None:
+        """The yaw channels start at uniform bins and zero residuals."""
+        shared = self.config.shared_heads  # one predictor for all: yaw rows just before pose's
+        predictor = self.cell_heads.merges[-1 if shared else -2].predictor
+        assert isinstance(predictor, nn.Conv2d) and predictor.bias is not None
+        end = predictor.out_channels - (pose_channels(self.config.rotation) if shared else 0)
+        rows = slice(end - 2 * self.config.yaw_bins, end)
+        with torch.no_grad():
+            predictor.weight[rows] = torch.randn_like(predictor.weight[rows]) * 1e-4
+            predictor.bias[rows] = 0.0
 
     def _embedding_origin(self, segmentation: Tensor, cell_class: list[Tensor]) -> Tensor:
         """What the embedding channels are residuals from: (1, E, 1, 1) the mean code, or for
@@ -539,7 +559,9 @@ class SceneGraspNet(nn.Module):
         # One ReLU for all heads: the public code applies it at the input of every head.
         pyramid = [F.relu(p) for p in self.fpn(self.trunk(stem))]
         heatmap_logits, segmentation, depth_out, *nocs = self.dense_heads(pyramid)
-        embedding, *cell_class, pose = self.cell_heads(pyramid[-3:])
+        embedding, *extra, pose = self.cell_heads(pyramid[-3:])
+        cell_class = extra[:1] if self.config.class_head == "cell" else []
+        yaw = extra[len(cell_class) :]
         embedding = embedding + self._embedding_origin(segmentation, cell_class)
         return {
             "heatmap_logits": heatmap_logits,
@@ -550,6 +572,7 @@ class SceneGraspNet(nn.Module):
             "pose": pose,
             **({"nocs": nocs[0]} if nocs else {}),
             **({"cell_class": cell_class[0]} if cell_class else {}),
+            **({"yaw": yaw[0]} if yaw else {}),
         }
 
 
