@@ -94,6 +94,18 @@ def test_loss_falls_when_overfitting_one_batch(scene_root, tmp_path):
     assert losses[-1] < 0.5 * losses[0], losses
 
 
+def test_yaw_bins_train_log_their_term_and_fit_one_batch(scene_root, tmp_path):
+    run_dir = tmp_path / "yaw"
+    train_scenegrasp(_cfg(run_dir, scene_root, "+trainer.overfit_batches=1",
+                          "trainer.max_epochs=40", "trainer.check_val_every_n_epoch=20",
+                          "test=false", "scene_net.config.yaw_bins=6"))  # fmt: skip
+    rows = [r for r in _rows(run_dir) if r.get("train/loss_yaw")]
+    yaw = [float(r["train/loss_yaw"]) for r in rows]
+    assert len(yaw) == 40 and yaw[0] > 0.5  # about log(6) + 0.25 at the start
+    assert yaw[-1] < 0.5 * yaw[0], yaw
+    assert any(r.get("val/gtcell_rot_nonsym_deg") for r in _rows(run_dir))
+
+
 def test_resume_continues_the_step_count(trained, scene_root, tmp_path):
     run_dir = tmp_path / "resumed"
     shutil.copytree(trained["run_dir"], run_dir)
