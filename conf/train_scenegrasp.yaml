@@ -54,7 +54,7 @@ model:
   scheduler:
     _target_: scenegrasp.models.scene_module.WarmupPolynomialLR
     total_steps: null          # null: the trainer's estimated optimiser steps
-    warmup_epochs: 1           # converted into steps (or give warmup_steps instead)
+    warmup_epochs: 1.0         # converted into steps, may be fractional (or give warmup_steps instead)
     power: 0.9
     warmup_start_factor: 0.001
     min_factor: 0.0

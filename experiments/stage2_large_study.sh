@@ -2,25 +2,28 @@
 # More scenes and yaw bins, the two levers the stage2_cpu curves point at (README, stage 2):
 # a scene set with 500 training scenes (2,500 frames) instead of 200, the same val and test
 # splits (scenes are seeded per split and index, so they are the default set's frames), and two
-# stage2_cpu runs on it side by side, one thread each, the same 1,125 steps (the learning rate
-# decays over them), validated every 125 steps:
+# stage2_cpu runs on it side by side, one thread each, the same 1,500 steps (4.8 epochs of 312
+# steps; the learning rate decays over them), validated every 150 steps:
 #   defaults:  today's defaults;
 #   yaw_bins:  + scene_net.config.yaw_bins=12 (yaw of cameras, laptops and mugs from 12 bins
 #              of 30 deg plus a residual).
 # Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh).
-# The scene generation (about 35 min on 1 core) is not counted in a recipe's budget.
+# The scene generation is not counted in a recipe's budget.
 #   bash experiments/stage2_large_study.sh <stage-1 checkpoint>
-# About 45 min for the pair of runs on 2 CPU cores, after the scenes.
+# About 50 min for the pair of runs on 2 CPU cores, after the scenes (12.5 min on 1 core).
 set -euo pipefail
 stage1=$(realpath "${1:?usage: bash experiments/stage2_large_study.sh <stage-1 checkpoint>}")
 export ROOT=data/generated/scenes/large
 scenegrasp generate scenes out_dir=$ROOT "scenes.splits={val: 20, test: 40, train: 500}"
 [ -f $ROOT/embeddings.npz ] || scenegrasp embed objects checkpoint="$stage1" root=$ROOT
-steps=(trainer.max_epochs=3 trainer.max_steps=1125 trainer.val_check_interval=125
+steps=(trainer.max_epochs=10 trainer.max_steps=1500 trainer.val_check_interval=150
        model.scheduler.warmup_epochs=0.2 "trainer.max_time=${MAX_TIME:-null}")
 variant="bash experiments/stage2_variant.sh stage2_large_study"
-$variant defaults "$stage1" "${steps[@]}" &
-$variant yaw_bins "$stage1" "${steps[@]}" scene_net.config.yaw_bins=12 &
-wait
+$variant defaults "$stage1" "${steps[@]}" & defaults=$!
+$variant yaw_bins "$stage1" "${steps[@]}" scene_net.config.yaw_bins=12 & yaw_bins=$!
+failed=0
+wait $defaults || failed=1
+wait $yaw_bins || failed=1
+[ $failed = 0 ] || { echo "a variant failed (its log is above)" >&2; exit 1; }
 python experiments/stage2_diagnostics.py outputs/stage2_large_study/* |
   tee experiments/results/stage2_large_study/diagnostics.md

@@ -20,7 +20,7 @@ model:
   optimizer:
     lr: 1.0e-4               # 6e-4 / 6: fine-tuning
   scheduler:
-    warmup_epochs: 0
+    warmup_epochs: 0.0
   val_pose_map: true
 
 trainer:

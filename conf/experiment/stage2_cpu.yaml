@@ -28,7 +28,7 @@ model:
   optimizer:
     lr: 1.0e-3
   scheduler:
-    warmup_epochs: 1
+    warmup_epochs: 1.0
   val_pose_map: true
 
 trainer:

@@ -28,7 +28,7 @@ model:
   optimizer:
     lr: 1.0e-3
   scheduler:
-    warmup_epochs: 0
+    warmup_epochs: 0.0
   decode:
     min_distance: 4
 

@@ -13,4 +13,4 @@ model:
   optimizer:
     lr: 1.0e-4
   scheduler:
-    warmup_epochs: 0
+    warmup_epochs: 0.0
