@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # More scenes and yaw bins, the two levers the stage2_cpu curves point at (README, stage 2):
-# a scene set with 500 training scenes (2,500 frames) instead of 200, the same val and test
-# splits (scenes are seeded per split and index, so they are the default set's frames), and two
-# stage2_cpu runs on it side by side, one thread each, the same 1,500 steps (4.8 epochs of 312
-# steps; the learning rate decays over them), validated every 150 steps:
+# a scene set with 500 training scenes (scenes=large, 2,500 frames) instead of 200, the same
+# val and test splits (scenes are seeded per split and index, so they are the default set's
+# frames), and stage2_cpu runs on it two at a time, one thread each, the same 1,500 steps (4.8
+# epochs of 312 steps; the learning rate decays over them), validated every 150 steps:
 #   defaults:  today's defaults;
 #   yaw_bins:  + scene_net.config.yaw_bins=12 (yaw of cameras, laptops and mugs from 12 bins
 #              of 30 deg plus a residual), loss.yaw_weight 1;
@@ -15,7 +15,7 @@
 set -euo pipefail
 stage1=$(realpath "${1:?usage: bash experiments/stage2_large_study.sh <stage-1 checkpoint>}")
 export ROOT=data/generated/scenes/large
-scenegrasp generate scenes out_dir=$ROOT "scenes.splits={val: 20, test: 40, train: 500}"
+scenegrasp generate scenes scenes=large out_dir=$ROOT
 [ -f $ROOT/embeddings.npz ] || scenegrasp embed objects checkpoint="$stage1" root=$ROOT
 steps=(trainer.max_epochs=10 trainer.max_steps=1500 trainer.val_check_interval=150
        model.scheduler.warmup_epochs=0.2 "trainer.max_time=${MAX_TIME:-null}")
