@@ -7,7 +7,8 @@
 #   defaults:  today's defaults;
 #   yaw_bins:  + scene_net.config.yaw_bins=12 (yaw of cameras, laptops and mugs from 12 bins
 #              of 30 deg plus a residual), loss.yaw_weight 1;
-#   then yaw_bins_w5 and yaw_bins_w20: the same with loss.yaw_weight 5 and 20.
+#   then yaw_bins_w5 and yaw_bins_w20: the same with loss.yaw_weight 5 and 20;
+#   then defaults_seed1 and yaw_bins_seed1: the first pair again with seed 1.
 # Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh).
 # The scene generation is not counted in a recipe's budget.
 #   bash experiments/stage2_large_study.sh <stage-1 checkpoint>
@@ -32,5 +33,6 @@ pair() {  # <name> <overrides> <name> <overrides>: two variants side by side
 pair defaults "" yaw_bins "scene_net.config.yaw_bins=12"
 pair yaw_bins_w5 "scene_net.config.yaw_bins=12 loss.yaw_weight=5" \
      yaw_bins_w20 "scene_net.config.yaw_bins=12 loss.yaw_weight=20"
+pair defaults_seed1 "seed=1" yaw_bins_seed1 "scene_net.config.yaw_bins=12 seed=1"
 python experiments/stage2_diagnostics.py outputs/stage2_large_study/* |
   tee experiments/results/stage2_large_study/diagnostics.md
