@@ -15,12 +15,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from scenegrasp.models.scene_net.yaw_bins import yaw_angle, yaw_bin_targets
-from scenegrasp.objects.categories import ID_TO_CATEGORY
+from scenegrasp.models.scene_net.yaw_bins import has_yaw, yaw_angle, yaw_bin_targets
+from scenegrasp.objects.categories import CATEGORIES
 
 __all__ = ["owner_has_yaw", "yaw_bin_loss"]
 
-_MUG_ID = next(i for i, c in ID_TO_CATEGORY.items() if c.name == "mug")
+_MUG_ID = CATEGORIES["mug"].nocs_id
 
 
 def owner_has_yaw(instance_map: Tensor, gt_class_id: Tensor, gt_handle_visible: Tensor) -> Tensor:
@@ -35,12 +35,8 @@ def owner_has_yaw(instance_map: Tensor, gt_class_id: Tensor, gt_handle_visible: 
     rows = instance_map.long().clamp_min(0).flatten(1)
     cls = torch.gather(gt_class_id.long(), 1, rows).view_as(instance_map)
     handle = torch.gather(gt_handle_visible.long(), 1, rows).view_as(instance_map)
-    symmetric = torch.zeros(int(max(ID_TO_CATEGORY)) + 1, dtype=torch.bool)
-    for i, category in ID_TO_CATEGORY.items():
-        symmetric[i] = category.symmetric
-    symmetric = symmetric.to(cls.device)[cls.clamp(0, len(symmetric) - 1)]
     hidden_handle = (cls == _MUG_ID) & (handle == 0)
-    return (instance_map >= 0) & (cls > 0) & ~symmetric & ~hidden_handle
+    return (instance_map >= 0) & has_yaw(cls) & ~hidden_handle
 
 
 def yaw_bin_loss(outputs: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> Tensor:
