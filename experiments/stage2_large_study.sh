@@ -12,6 +12,8 @@
 # Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh).
 # The scene generation is not counted in a recipe's budget.
 #   bash experiments/stage2_large_study.sh <stage-1 checkpoint>
+# The README's runs took theirs from stage1_cpu capped at 25 min (4 epochs):
+#   scenegrasp train shapegrasp experiment=stage1_cpu trainer.max_time=00:00:25:00
 # About 35 min a pair of runs on 2 CPU cores, after the scenes (12.5 min on 1 core).
 set -euo pipefail
 stage1=$(realpath "${1:?usage: bash experiments/stage2_large_study.sh <stage-1 checkpoint>}")
