@@ -227,13 +227,21 @@ def test_warmup_polynomial_schedule():
 def test_stage2_memorises_a_few_frames(scene_root, tmp_path):
     """Catches "does not learn": trained and validated on the same 4 tiny frames, the decoded
     peaks find every object, of its class, with rotation < 5 deg and translation < 3 cm
-    (median)."""
+    (median).
+
+    The stage2_tiny network is widened (31 K -> ~90 K parameters) and trained 250 epochs: at 31 K
+    and 150 epochs the symmetric median sat at 2.7-5.9 deg over seeds 0-3 (5.9 on one CPU, a
+    pass on another), where this one reaches 0.7-1.2 deg (seeds 0, 1), so the test fails on a
+    model that does not learn, not on float noise."""
     run_dir = tmp_path / "memorise"
+    epochs = 250
     summary = train_scenegrasp(_cfg(
-        run_dir, scene_root, "data.val_split=train", "trainer.max_epochs=150", "test=false",
-        "trainer.check_val_every_n_epoch=150", "model.optimizer.lr=3e-3",
+        run_dir, scene_root, "data.val_split=train", f"trainer.max_epochs={epochs}", "test=false",
+        f"trainer.check_val_every_n_epoch={epochs}", "model.optimizer.lr=3e-3",
+        "scene_net.config.cell_head_channels=16", "scene_net.config.stage_widths=[16,16,32,32]",
+        "scene_net.config.fpn_channels=16",
     ))  # fmt: skip
-    assert summary["global_step"] == 150 * STEPS_PER_EPOCH
+    assert summary["global_step"] == epochs * STEPS_PER_EPOCH
     last = [r for r in _rows(run_dir) if r.get("val/det_recall")][-1]
     values = {k: float(last[f"val/{k}"]) for k in ("det_recall", "peak_t_x_cm", "peak_t_y_cm",
               "peak_t_z_cm", "peak_rot_sym_deg", "peak_rot_nonsym_deg", "det_class_recall")}  # fmt: skip
