@@ -4,6 +4,7 @@
 #
 #   scenegrasp eval predictions=<predictions.npz> root=data/generated/scenes/default split=test
 #   scenegrasp eval predictions=oracle oracle.rotation_deg=5      # perturbed ground truth
+#   scenegrasp eval predictions=stage1 stage1.checkpoint=<stage-1 ckpt>   # stage 1 in the scene
 #   scenegrasp eval predictions=<file> root=<NOCS> split=Real/test flavour=real pose.legacy_iou=true
 #   scenegrasp eval predictions=<file> root=<root> split=test track_run=<stage-2 run folder>
 #   scenegrasp eval run_dir=<stage-2 run folder> [checkpoint=last] [track_run=<same folder>]
@@ -14,7 +15,7 @@ defaults:
 
 task_name: eval
 
-predictions: oracle        # a prediction .npz (scenegrasp.evaluation.predictions) or "oracle"
+predictions: oracle        # a prediction .npz (scenegrasp.evaluation.predictions), "oracle" or "stage1"
 run_dir: null              # a stage-2 run folder instead: its checkpoint predicts <its data.root>/<split> first
 checkpoint: best           # with run_dir: best (metrics.json) | last | a path relative to the run
 method_name: null          # the name in the tables (default: the file's meta "method")
@@ -65,3 +66,7 @@ oracle:                    # scenegrasp.evaluation.oracle.OracleConfig (predicti
   n_points: 1024
   min_visible_pixels: ${min_visible_pixels}
   seed: 0
+
+stage1:                    # predictions=stage1: scenegrasp.evaluation.stage1_in_scene
+  checkpoint: null         # the stage-1 checkpoint (required)
+  embeddings: null         # null: <root>/embeddings.npz (scenegrasp embed objects)

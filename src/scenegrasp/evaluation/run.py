@@ -2,8 +2,10 @@
 
 Inputs: a dataset split (``root``, ``split``: ours, NOCS CAMERA or REAL through
 :class:`~scenegrasp.nocs.root.NocsRoot`) and ``predictions``: a prediction file
-(:mod:`scenegrasp.evaluation.predictions`) or ``oracle`` (the ground truth, perturbed by
-``oracle.*``: :mod:`scenegrasp.evaluation.oracle`). Frames are read one at a time.
+(:mod:`scenegrasp.evaluation.predictions`), ``oracle`` (the ground truth, perturbed by
+``oracle.*``: :mod:`scenegrasp.evaluation.oracle`) or ``stage1`` (the ground truth with shape
+and grasps decoded by the stage-1 model ``stage1.checkpoint`` from each object's embedding:
+:mod:`scenegrasp.evaluation.stage1_in_scene`). Frames are read one at a time.
 
 Scored (REFERENCE section 6): NOCS pose/detection mAP (:mod:`.pose`, exact IoU or
 ``pose.legacy_iou=true`` for the published numbers), Chamfer per category (:mod:`.shape`), grasp
@@ -50,6 +52,7 @@ from scenegrasp.evaluation.oracle import OracleConfig, evaluated_instances, orac
 from scenegrasp.evaluation.pose import GTFrame, GTObject, PoseEvalConfig, gt_symmetric, iou_3d
 from scenegrasp.evaluation.predictions import FramePrediction, PredictionSet, load_predictions
 from scenegrasp.evaluation.shape import ChamferAccumulator, match_for_shape
+from scenegrasp.evaluation.stage1_in_scene import Stage1InScene, stage1_frame
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import CATEGORY_NAMES
@@ -112,6 +115,12 @@ def _add_shapes(acc: ChamferAccumulator, pred: FramePrediction | None,
         acc.add(gt.category, _pred_canonical(objs[matches[g]]), gt_points, float(gt.scale))  # type: ignore[arg-type]
 
 
+def _stage1(cfg: DictConfig, root: NocsRoot) -> Stage1InScene:
+    settings = cfg.get("stage1") or {}
+    embeddings = settings.get("embeddings") or Path(str(cfg.root)) / "embeddings.npz"
+    return Stage1InScene.load(settings.get("checkpoint"), embeddings)
+
+
 def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
     """All metrics of ``cfg`` (see the module docstring); writes nothing."""
     from scenegrasp.evaluation.grasp_success import GraspSuccessCoverage, SceneGeometry
@@ -123,8 +132,10 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
     oracle = dataclass_from_config(OracleConfig, cfg.get("oracle"), "oracle")
     pose_cfg = dataclass_from_config(PoseEvalConfig, cfg.get("pose"), "pose")
     use_oracle = str(cfg.predictions) == "oracle"
+    stage1 = _stage1(cfg, root) if str(cfg.predictions) == "stage1" else None
+    generated = use_oracle or stage1 is not None  # predictions made here from the ground truth
     predictions: PredictionSet | None = None
-    if not use_oracle:
+    if not generated:
         predictions = load_predictions(str(cfg.predictions))
         extra = sorted(set(predictions.frames) - set(root.frame_ids))
         if extra:
@@ -148,6 +159,8 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
             gt_grasps = gt_grasps.subset(np.isin(gt_grasps.inst_ids, [g.inst_id for g in gts]))
         if use_oracle:
             pred: FramePrediction | None = oracle_frame(frame, gt_grasps, mesh_for, oracle)
+        elif stage1 is not None:
+            pred = stage1_frame(frame, stage1, int(cfg.min_visible_pixels))
         else:
             assert predictions is not None
             pred = predictions.frames.get(frame.frame_id)
@@ -170,14 +183,15 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
         log.warning("no frame of %s/%s has a _grasps.npz (grasp labels): the grasp table is "
                     "empty; set grasps.enabled=false for data without them (real NOCS)",
                     cfg.root, cfg.split)  # fmt: skip
+    method = "oracle" if use_oracle else "stage1" if stage1 is not None else "predictions"
     present = PredictionSet.from_frames([p for p in pred_frames if p is not None],
-                                        method="oracle" if use_oracle else "predictions")  # fmt: skip
+                                        method=method)  # fmt: skip
     if predictions is not None:
         present.meta = dict(predictions.meta)
     pose = evaluate_pose(present, gt_frames, pose_cfg)
     out: dict[str, Any] = {
         "root": str(cfg.root), "split": str(cfg.split), "frames": len(root),
-        "method": "oracle" if use_oracle else present.method,
+        "method": method if generated else present.method,
         "missing_frames": pose.get("missing_frames", []),
         "pose": {k: v for k, v in pose.items() if k != "missing_frames"},
         "pose_scalars": scalar_metrics(pose),
@@ -186,6 +200,8 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
     }  # fmt: skip
     if use_oracle:
         out["oracle"] = OmegaConf.to_container(cfg.oracle, resolve=True)
+    if stage1 is not None:
+        out["stage1"] = OmegaConf.to_container(cfg.stage1, resolve=True)
     grasp_result = grasp_eval.compute() if n_grasp_frames else None
     out["grasps"] = grasp_result.metrics("grasp") if grasp_result is not None else {}
     out["_grasp_curve"] = grasp_result.curve if grasp_result is not None else None

@@ -30,7 +30,9 @@ import cv2
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from scenegrasp.config import dataclass_from_config
 from scenegrasp.evaluation.predictions import PredictionSet
+from scenegrasp.inference.depth_refine import DepthRefineConfig
 from scenegrasp.inference.overlay import build_scene, draw_overlay, write_glb, write_png
 from scenegrasp.inference.predictor import (
     InferenceObject,
@@ -164,7 +166,9 @@ def _predictor(cfg: DictConfig) -> Predictor:
                  if cfg.get(k) is not None}  # fmt: skip
     settings = {"resample": bool(cfg.get("resample", True)),
                 "max_peaks": int(cfg.get("max_peaks", 50)),
-                "gs_threshold": float(cfg.get("gs_threshold", 0.5)), **overrides}  # fmt: skip
+                "gs_threshold": float(cfg.get("gs_threshold", 0.5)),
+                "refine": dataclass_from_config(DepthRefineConfig, cfg.get("refine"), "refine"),
+                **overrides}  # fmt: skip
     if cfg.get("onnx_dir"):
         if cfg.get("scene_checkpoint"):
             raise InputError("give scene_checkpoint or onnx_dir, not both")

@@ -64,6 +64,7 @@ from scenegrasp.evaluation.predictions import (
     PredictedObject,
     validate_objects,
 )
+from scenegrasp.inference.depth_refine import DepthRefineConfig, refine_objects
 from scenegrasp.models.scene_module import load_scene_net
 from scenegrasp.models.scene_net.decode import ObjectPrediction, ShapeDecoder, decode_scene
 from scenegrasp.models.scene_net.network import (
@@ -450,6 +451,8 @@ class Predictor:
         channels_last: run a torch network in channels-last memory format (usually faster
             for convolutions on CPU; ``scenegrasp bench predict channels_last=...`` measures
             it); ignored for onnxruntime.
+        refine: move each object's decoded surface onto the observed depth
+            (:mod:`~scenegrasp.inference.depth_refine`); ``None``: its defaults (off).
     """
 
     def __init__(
@@ -467,6 +470,7 @@ class Predictor:
         gs_threshold: float = 0.5,
         device: str | torch.device = "cpu",
         channels_last: bool = True,
+        refine: DepthRefineConfig | None = None,
     ) -> None:
         e_net, e_ae = int(net.config.embedding_dim), int(autoencoder.config.embedding_dim)
         if e_net != e_ae:
@@ -492,6 +496,7 @@ class Predictor:
         self.class_window = int(class_window)
         self.centre_nms = float(centre_nms)
         self.gs_threshold = float(gs_threshold)
+        self.refine = refine if refine is not None else DepthRefineConfig()
 
     @classmethod
     def from_checkpoint(
@@ -640,7 +645,8 @@ class Predictor:
         One network pass and one batched decoder pass; see the module docstring. ``timings``,
         when given, receives the seconds of each stage: ``prepare`` (checks, resampling),
         ``network``, ``peaks`` (peak finding and reading the cells), ``decode`` (the stage-1
-        decoder), ``transforms`` (camera-frame points and grasp poses, to numpy).
+        decoder), ``transforms`` (camera-frame points and grasp poses, to numpy), ``refine``
+        (the depth refinement, when on).
         """
         lap = _stage_clock(timings)
         prepared = self.prepare(rgb, depth, K)
@@ -664,6 +670,10 @@ class Predictor:
         objects = [_to_numpy(o, prepared.to_original) for o in decoded]
         if objects:
             lap("transforms")
+        if objects and self.refine.mode != "none":
+            # the network's camera shares the original's centre and axes: same 3D frame
+            objects = refine_objects(objects, prepared.depth, prepared.K, self.refine)
+            lap("refine")
         return sorted(objects, key=lambda o: -o.score)
 
 
