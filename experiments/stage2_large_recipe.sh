@@ -24,3 +24,7 @@ wait $b || failed=1
 [ $failed = 0 ] || { echo "a variant failed (its log is above)" >&2; exit 1; }
 python experiments/stage2_diagnostics.py outputs/stage2_large_recipe/* |
   tee experiments/results/stage2_large_recipe/diagnostics.md
+# the depth refinement on both (experiments/stage2_refine.sh)
+ROOT=$ROOT bash experiments/stage2_refine.sh stage2_large_recipe defaults "$stage1" & a=$!
+ROOT=$ROOT bash experiments/stage2_refine.sh stage2_large_recipe yaw_bins "$stage1" & b=$!
+wait $a && wait $b
