@@ -48,8 +48,11 @@ def main(root_dir: str, checkpoint: str, frames: int) -> None:
             a = out.approach[0].double().numpy()[top]
             b = out.baseline[0].double().numpy()[top]
             b /= np.linalg.norm(b, axis=1, keepdims=True)
-            w = out.width[0].double().numpy()[top]
-            mesh = mesh_for(gt).copy()
+            w = np.maximum(out.width[0].double().numpy()[top], 0.0)
+            mesh = mesh_for(gt)
+            if mesh is None:
+                sys.exit(f"no mesh for {gt.model_id} in {root_dir}/obj_models")
+            mesh = mesh.copy()
             mesh.apply_scale(s)
             surface, distance, face = trimesh.proximity.closest_point(mesh, p)
             inward = -mesh.face_normals[face]

@@ -13,8 +13,10 @@ root=${ROOT:-data/generated/scenes/default}
 run=outputs/$study/$name
 out=experiments/results/$study/${name}_refine_$mode
 mkdir -p "$out"
+# scored already, from this checkpoint: nothing to redo
+[ "$out/metrics.json" -nt "$run/checkpoints/last.ckpt" ] && exit 0
 OMP_NUM_THREADS=1 scenegrasp predict scene_checkpoint="$run/checkpoints/last.ckpt" \
-  shape_checkpoint="$stage1" root=$root split=test gs_threshold=0.0 refine.mode=$mode \
+  shape_checkpoint="$stage1" root="$root" split=test gs_threshold=0.0 refine.mode="$mode" \
   out_dir="$run/predict_test_refine_$mode"
 OMP_NUM_THREADS=1 scenegrasp eval predictions="$run/predict_test_refine_$mode/predictions.npz" \
-  root=$root split=test "method_name='$name + refine $mode'" physics.enabled=false out_dir="$out"
+  root="$root" split=test "method_name='$name + refine $mode'" physics.enabled=false out_dir="$out"

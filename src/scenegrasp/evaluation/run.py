@@ -45,7 +45,7 @@ from typing import Any, Literal, cast
 
 import numpy as np
 import trimesh
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from scenegrasp.config import ConfigError, dataclass_from_config
 from scenegrasp.evaluation.oracle import OracleConfig, evaluated_instances, oracle_frame
@@ -115,10 +115,15 @@ def _add_shapes(acc: ChamferAccumulator, pred: FramePrediction | None,
         acc.add(gt.category, _pred_canonical(objs[matches[g]]), gt_points, float(gt.scale))  # type: ignore[arg-type]
 
 
-def _stage1(cfg: DictConfig, root: NocsRoot) -> Stage1InScene:
-    settings = cfg.get("stage1") or {}
-    embeddings = settings.get("embeddings") or Path(str(cfg.root)) / "embeddings.npz"
-    return Stage1InScene.load(settings.get("checkpoint"), embeddings)
+def _stage1(cfg: DictConfig) -> Stage1InScene:
+    """``predictions=stage1``: the decoder and embeddings (``stage1.embeddings`` is set to the
+    file used, for metrics.json)."""
+    if not cfg.get("stage1"):
+        raise ConfigError("predictions=stage1 needs stage1.checkpoint=<stage-1 .ckpt>")
+    if not cfg.stage1.get("embeddings"):
+        with open_dict(cfg):
+            cfg.stage1.embeddings = str(Path(str(cfg.root)) / "embeddings.npz")
+    return Stage1InScene.load(cfg.stage1.get("checkpoint"), str(cfg.stage1.embeddings))
 
 
 def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
@@ -132,7 +137,7 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
     oracle = dataclass_from_config(OracleConfig, cfg.get("oracle"), "oracle")
     pose_cfg = dataclass_from_config(PoseEvalConfig, cfg.get("pose"), "pose")
     use_oracle = str(cfg.predictions) == "oracle"
-    stage1 = _stage1(cfg, root) if str(cfg.predictions) == "stage1" else None
+    stage1 = _stage1(cfg) if str(cfg.predictions) == "stage1" else None
     generated = use_oracle or stage1 is not None  # predictions made here from the ground truth
     predictions: PredictionSet | None = None
     if not generated:

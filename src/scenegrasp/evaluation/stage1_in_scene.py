@@ -17,6 +17,7 @@ decoded canonical points (:func:`~scenegrasp.inference.predictor.canonical_box_s
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,8 @@ from scenegrasp.nocs.frame import NocsFrame
 
 __all__ = ["Stage1InScene", "stage1_frame"]
 
+log = logging.getLogger(__name__)
+
 
 @dataclass
 class Stage1InScene:
@@ -45,7 +48,7 @@ class Stage1InScene:
     def load(cls, checkpoint: str | None, embeddings: str | Path) -> Stage1InScene:
         """From a stage-1 checkpoint and an embeddings file; one-line errors name what is
         missing and the command that makes it."""
-        from scenegrasp.data.scene_data import load_embeddings
+        from scenegrasp.data.scene_data import load_embeddings, load_embeddings_meta
         from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
 
         if not checkpoint:
@@ -58,7 +61,19 @@ class Stage1InScene:
                 f"checkpoint={checkpoint} root=<the scene root> (or set stage1.embeddings)"
             )
         model = load_shapegrasp_checkpoint(str(checkpoint)).model.eval()
-        return cls(model, load_embeddings(embeddings))
+        table = load_embeddings(embeddings)
+        size = int(model.config.embedding_dim)
+        if table and len(next(iter(table.values()))) != size:
+            raise ConfigError(
+                f"{embeddings} holds {len(next(iter(table.values())))}-d embeddings but "
+                f"{checkpoint} decodes {size}-d ones: make them with this checkpoint "
+                f"(scenegrasp embed objects checkpoint={checkpoint})"
+            )
+        made_by = load_embeddings_meta(embeddings).get("checkpoint")
+        if made_by and Path(str(made_by)).resolve() != Path(str(checkpoint)).resolve():
+            log.warning("%s was made by %s, not by %s: the shapes decode from another "
+                        "model's codes", embeddings, made_by, checkpoint)  # fmt: skip
+        return cls(model, table)
 
 
 def stage1_frame(frame: NocsFrame, stage1: Stage1InScene,

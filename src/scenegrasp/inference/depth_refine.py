@@ -10,16 +10,17 @@ object's decoded surface points by trimmed point-to-point ICP:
   (the candidates of every iteration);
 * each iteration pairs every observed point with its nearest decoded point (a KD-tree on the
   decoded points) and keeps the pairs closer than a gate that shrinks linearly from
-  ``max_distance`` to ``min_distance``: observed points of the table or of a neighbour are
-  farther than the gate from the object's surface, and the decoded points on the object's far
-  side are never the nearest to a point the camera sees;
+  ``max_distance`` to ``min_distance``: most points of the table and of neighbours are farther
+  than the gate from the object's surface (the table right under it is not, and pulls it by
+  about a millimetre), and the decoded points on the object's far side are rarely the nearest
+  to a point the camera sees (they can be, on a wall or lid thinner than the gate);
 * the update: the mean offset of the pairs (``mode="translation"``), or the rigid motion of
   :func:`trimesh.registration.procrustes` (``mode="rigid"``); the scale is never changed (one
   side of an object does not fix its size).
 
 A refinement that finds fewer than ``min_points`` pairs, or moves the object more than
-``max_translation`` (its box centre) or turns it more than ``max_rotation_deg``, is not applied: the object
-keeps the network's pose. The motion moves everything in the camera frame together: points,
+``max_translation`` (the centre of its decoded points' axis-aligned box) or turns it more than
+``max_rotation_deg``, is not applied: the object keeps the network's pose. The motion moves everything in the camera frame together: points,
 grasp poses and the pose itself (``R' = dR R``, ``t' = dR t + dt``), so
 ``points = t + R (scale points_canonical)`` still holds.
 """
@@ -75,9 +76,21 @@ class DepthRefineConfig:
     stride: int = 2
 
     def __post_init__(self) -> None:
+        for name, kind in (("iterations", int), ("min_points", int), ("stride", int),
+                           ("max_distance", float), ("min_distance", float),
+                           ("max_translation", float), ("max_rotation_deg", float)):  # fmt: skip
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or (kind is int and int(value) != value)
+            ):
+                raise ConfigError(f"refine.{name} must be {'an int' if kind is int else 'a number'}"
+                                  f", got {value!r}")  # fmt: skip
+            object.__setattr__(self, name, kind(value))
         if self.mode not in REFINE_MODES:
             raise ConfigError(f"refine.mode must be one of {REFINE_MODES}, got {self.mode!r}")
-        if int(self.iterations) < 1 or int(self.min_points) < 3 or int(self.stride) < 1:
+        if self.iterations < 1 or self.min_points < 3 or self.stride < 1:
             raise ConfigError(
                 "refine.iterations >= 1, refine.min_points >= 3 and refine.stride >= 1 are "
                 f"required, got {self.iterations}, {self.min_points}, {self.stride}"

@@ -21,6 +21,7 @@ into one ``predictions.npz`` (and a ``predictions.json`` summary with frames per
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -208,13 +209,14 @@ def predict_split(cfg: DictConfig, predictor: Predictor) -> dict[str, Any]:
             )
     path = PredictionSet.from_frames(
         frames, method="scenegrasp", scene_checkpoint=_source(cfg),
-        root=str(cfg.root), split=str(cfg.split),
+        root=str(cfg.root), split=str(cfg.split), refine=dataclasses.asdict(predictor.refine),
     ).save(out_dir / "predictions.npz")  # fmt: skip
     seconds = time.perf_counter() - t0
     summary = {"root": str(cfg.root), "split": str(cfg.split), "frames": len(root),
                "num_objects": n_objects, "seconds": seconds,
                "frames_per_s": len(root) / seconds if seconds > 0 else None,
-               "scene_checkpoint": _source(cfg), "files": [path.name]}  # fmt: skip
+               "scene_checkpoint": _source(cfg), "refine": dataclasses.asdict(predictor.refine),
+               "files": [path.name]}  # fmt: skip
     write_json_atomic(out_dir / "predictions.json", summary)
     log.info("%d frames, %d objects -> %s (score it: scenegrasp eval predictions=%s root=%s "
              "split=%s)", len(root), n_objects, path, path, cfg.root, cfg.split)  # fmt: skip
@@ -232,9 +234,10 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     top = int(cfg.get("top_grasps", 5))
     frame = to_frame_prediction(frame_id, objects)
-    PredictionSet.from_frames([frame], method="scenegrasp", scene_checkpoint=_source(cfg)).save(
+    PredictionSet.from_frames([frame], method="scenegrasp", scene_checkpoint=_source(cfg),
+                              refine=dataclasses.asdict(predictor.refine)).save(
         out_dir / "predictions.npz"
-    )
+    )  # fmt: skip
     write_png(out_dir / "overlay.png", draw_overlay(rgb, K, objects, top_grasps=top))
     files = ["predictions.json", "predictions.npz", "overlay.png"]
     if cfg.get("glb", True):
@@ -248,6 +251,7 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
         "image_size": [int(rgb.shape[0]), int(rgb.shape[1])],
         "intrinsics": _floats(K),
         "resampled_to_training_camera": predictor.train_camera is not None and predictor.resample,
+        "refine": dataclasses.asdict(predictor.refine),
         "scene_checkpoint": _source(cfg),
         "num_objects": len(objects),
         "objects": [object_summary(o, top) for o in objects],

@@ -57,7 +57,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from scenegrasp.config import ScenegraspError
+from scenegrasp.config import ScenegraspError, dataclass_from_config
 from scenegrasp.evaluation.predictions import (
     FramePrediction,
     Grasps,
@@ -452,7 +452,8 @@ class Predictor:
             for convolutions on CPU; ``scenegrasp bench predict channels_last=...`` measures
             it); ignored for onnxruntime.
         refine: move each object's decoded surface onto the observed depth
-            (:mod:`~scenegrasp.inference.depth_refine`); ``None``: its defaults (off).
+            (:mod:`~scenegrasp.inference.depth_refine`): a :class:`DepthRefineConfig` or its
+            fields as a mapping; ``None``: its defaults (off).
     """
 
     def __init__(
@@ -470,7 +471,7 @@ class Predictor:
         gs_threshold: float = 0.5,
         device: str | torch.device = "cpu",
         channels_last: bool = True,
-        refine: DepthRefineConfig | None = None,
+        refine: DepthRefineConfig | Mapping[str, Any] | None = None,
     ) -> None:
         e_net, e_ae = int(net.config.embedding_dim), int(autoencoder.config.embedding_dim)
         if e_net != e_ae:
@@ -496,7 +497,7 @@ class Predictor:
         self.class_window = int(class_window)
         self.centre_nms = float(centre_nms)
         self.gs_threshold = float(gs_threshold)
-        self.refine = refine if refine is not None else DepthRefineConfig()
+        self.refine = dataclass_from_config(DepthRefineConfig, refine, "refine")
 
     @classmethod
     def from_checkpoint(

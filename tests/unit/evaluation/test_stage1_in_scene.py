@@ -79,6 +79,16 @@ def test_eval_scores_pose_100_and_grasps_between_0_and_1(tmp_path, checkpoints, 
     assert result["grasps"]["grasp/n_predictions"] > 0
 
 
+def test_embeddings_of_another_size_are_refused(tmp_path, checkpoints, embeddings):
+    from scenegrasp.data.scene_data import load_embeddings, save_embeddings
+
+    table = {k: np.concatenate([v, v]) for k, v in load_embeddings(embeddings).items()}
+    wrong = tmp_path / "wrong.npz"
+    save_embeddings(wrong, table)
+    with pytest.raises(ConfigError, match=r"holds \d+-d embeddings but .* decodes \d+-d ones"):
+        Stage1InScene.load(str(checkpoints["shape"]), wrong)
+
+
 def test_missing_inputs_name_the_fix(tmp_path, checkpoints, scene_root):
     with pytest.raises(ConfigError, match=r"stage1.checkpoint=<stage-1 \.ckpt>"):
         evaluate_split(_cfg(tmp_path, scene_root))

@@ -85,15 +85,19 @@ def test_translation_mode_recovers_a_shift_and_never_turns():
     assert np.linalg.norm(motion[:3, 3] - true[:3, 3]) < 0.002
 
 
-def test_a_table_below_the_object_does_not_drag_it():
-    """A table plane under a resting box: its points outside the gate are never paired."""
+def test_a_table_right_under_the_object_pulls_it_by_millimetres_only():
+    """A table plane 1 mm under the lowest corner of the true box (camera y points down): its
+    points near the box are inside the gate, the rest are not."""
     surface, _ = _box_surface(np.eye(4), 2000, seed=1)
     true = _motion(0.0, [0, 0, 1], [0.0, 0.0, 0.01])
     seen, normals = _box_surface(true, 4000, seed=2)
     xs, zs = np.meshgrid(np.linspace(-0.3, 0.3, 120), np.linspace(0.3, 0.9, 120))
-    table = np.stack([xs.ravel(), np.full(xs.size, 0.12), zs.ravel()], axis=1)
-    motion = refine_motion(surface, np.concatenate([_visible(seen, normals), table]), RIGID)
-    assert motion is not None and np.linalg.norm(motion[:3, 3] - true[:3, 3]) < 0.003
+    table = np.stack([xs.ravel(), np.full(xs.size, seen[:, 1].max() + 0.001), zs.ravel()], axis=1)
+    scene = np.concatenate([_visible(seen, normals), table])
+    centre = np.append(CENTRE, 1.0)
+    for cfg in (RIGID, dataclasses.replace(RIGID, mode="translation")):
+        motion = refine_motion(surface, scene, cfg)
+        assert motion is not None and np.linalg.norm((motion - true) @ centre) < 0.003, cfg.mode
 
 
 def test_no_motion_without_enough_points_or_over_the_limits():
@@ -151,11 +155,35 @@ def test_refine_objects_moves_pose_points_and_grasps_together():
     assert refine_objects([obj], depth, K, DepthRefineConfig())[0] is obj  # mode none
 
 
+def test_rigid_refine_objects_turns_pose_points_and_grasps_together():
+    canonical, _ = _box_surface(np.eye(4), 2000, seed=1)
+    canonical = (canonical - CENTRE) / 0.15
+    rotation = Rotation.from_rotvec([0.1, 0.2, 0.0]).as_matrix()
+    obj = _object(canonical, rotation, CENTRE, 0.15)
+    true = _motion(5.0, [0, 1, 0], [0.008, -0.006, 0.01], CENTRE)
+    seen = obj.points.astype(np.float64) @ true[:3, :3].T + true[:3, 3]
+    (moved,) = refine_objects([obj], _render_depth(seen), K, RIGID)
+    turn = Rotation.from_matrix(moved.rotation @ (true[:3, :3] @ rotation).T).magnitude()
+    assert np.degrees(turn) < 1.0
+    assert np.linalg.norm(moved.translation - (true[:3, :3] @ CENTRE + true[:3, 3])) < 0.003
+    expected = moved.translation + moved.scale * moved.points_canonical @ moved.rotation.T
+    np.testing.assert_allclose(moved.points, expected, atol=1e-5)
+    # the grasps were at the first 3 points with the camera's axes: they stay on those points,
+    # turned with the object
+    np.testing.assert_allclose(moved.grasp_poses[:, :3, 3], moved.points[:3], atol=1e-5)
+    dR = moved.rotation @ rotation.T
+    np.testing.assert_allclose(moved.grasp_poses[:, :3, :3], np.repeat(dR[None], 3, 0), atol=1e-5)
+
+
 def test_config_errors_name_the_field():
     with pytest.raises(ConfigError, match=r"refine\.mode must be one of"):
         DepthRefineConfig(mode="icp")
     with pytest.raises(ConfigError, match="min_distance <= max_distance"):
         DepthRefineConfig(mode="rigid", min_distance=0.05, max_distance=0.01)
+    with pytest.raises(ConfigError, match=r"refine\.iterations must be an int, got 2\.5"):
+        DepthRefineConfig(mode="rigid", iterations=2.5)
+    with pytest.raises(ConfigError, match=r"refine\.max_distance must be a number, got None"):
+        DepthRefineConfig(mode="rigid", max_distance=None)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"unknown fields \['iteration'\]"):
         dataclass_from_config(DepthRefineConfig, {"iteration": 3}, "refine")
     cfg = compose_config("predict", ["refine.mode=rigid"])
@@ -168,9 +196,11 @@ def test_predictor_refines_its_detections(tiny_predictor, tiny_frame):
     refined_predictor = Predictor(
         tiny_predictor.net, tiny_predictor.autoencoder, train_camera=tiny_predictor.train_camera,
         **{k: v for k, v in tiny_predictor.decode_settings().items()},
-        refine=DepthRefineConfig(mode="translation", max_translation=0.5, max_distance=0.2,
-                                 min_distance=0.05),
+        refine={"mode": "translation", "max_translation": 0.5, "max_distance": 0.2,
+                "min_distance": 0.05},
     )  # fmt: skip
+    with pytest.raises(ConfigError, match=r"refine\.mode must be one of"):
+        Predictor(tiny_predictor.net, tiny_predictor.autoencoder, refine={"mode": "icp"})
     timings: dict[str, float] = {}
     refined = refined_predictor.predict(tiny_frame.color, tiny_frame.depth,
                                         tiny_frame.intrinsics, timings)  # fmt: skip
