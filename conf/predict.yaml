@@ -40,7 +40,7 @@ centre_nms: null           # null: the stage-2 run's; x the larger scale, same-c
 max_peaks: 50
 gs_threshold: 0.5          # grasps kept with success above this
 refine:                    # each object's decoded surface moved onto the observed depth (ICP)
-  mode: none               # none | translation | rigid (scenegrasp/inference/depth_refine.py)
+  mode: translation        # none | translation | rigid (scenegrasp/inference/depth_refine.py)
   iterations: 10
   max_distance: 0.03       # m: the pairing gate of the first iteration ...
   min_distance: 0.01       # ... shrinking to this by the last

@@ -6,7 +6,9 @@
 #   defaults:  today's defaults;
 #   yaw_bins:  + scene_net.config.yaw_bins=12 (its bins had barely started learning after the
 #              1,500 steps of experiments/stage2_large_study.sh).
-# Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh).
+# Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh,
+# predicted without the depth refinement), then again predicted with `refine.mode=translation`
+# (experiments/stage2_refine.sh, results in <name>_refine_translation).
 # Needs the scene set and its embeddings from experiments/stage2_large_study.sh's first lines.
 #   bash experiments/stage2_large_recipe.sh <stage-1 checkpoint>
 set -euo pipefail
@@ -25,6 +27,9 @@ wait $b || failed=1
 python experiments/stage2_diagnostics.py outputs/stage2_large_recipe/* |
   tee experiments/results/stage2_large_recipe/diagnostics.md
 # the depth refinement on both (experiments/stage2_refine.sh)
-ROOT=$ROOT bash experiments/stage2_refine.sh stage2_large_recipe defaults "$stage1" & a=$!
-ROOT=$ROOT bash experiments/stage2_refine.sh stage2_large_recipe yaw_bins "$stage1" & b=$!
-wait $a && wait $b
+failed=0
+bash experiments/stage2_refine.sh stage2_large_recipe defaults "$stage1" translation & a=$!
+bash experiments/stage2_refine.sh stage2_large_recipe yaw_bins "$stage1" translation & b=$!
+wait $a || failed=1
+wait $b || failed=1
+[ $failed = 0 ] || { echo "a refinement run failed (its log is above)" >&2; exit 1; }

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The depth refinement against none on one trained stage-2 run: its last checkpoint predicts
-# the test frames with `refine.mode=<mode>` (default translation), scored by `scenegrasp eval`
+# The depth refinement on one trained stage-2 run: its last checkpoint predicts the test frames
+# with `refine.mode=<mode>` (default translation), scored by `scenegrasp eval`
 # into experiments/results/<study>/<name>_refine_<mode>, beside the run's unrefined results in
 # experiments/results/<study>/<name> (experiments/stage2_variant.sh).
 #   [ROOT=<scenes root>] bash experiments/stage2_refine.sh <study> <name> <stage-1 checkpoint> [mode]
