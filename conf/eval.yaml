@@ -11,6 +11,7 @@
 defaults:
   - paths: default
   - hydra: default
+  - refine: default          # with run_dir: the prediction's depth refinement (conf/refine/)
   - _self_
 
 task_name: eval

@@ -11,6 +11,7 @@
 defaults:
   - paths: default
   - hydra: default
+  - refine: default          # conf/refine/default.yaml: refine.mode=none turns it off
   - _self_
 
 task_name: predict
@@ -39,15 +40,6 @@ min_distance: null         # null: the stage-2 run's (default 10 px)
 centre_nms: null           # null: the stage-2 run's; x the larger scale, same-class 3D centres (0: off)
 max_peaks: 50
 gs_threshold: 0.5          # grasps kept with success above this
-refine:                    # each object's decoded surface moved onto the observed depth (ICP)
-  mode: translation        # none | translation | rigid (scenegrasp/inference/depth_refine.py)
-  iterations: 10
-  max_distance: 0.03       # m: the pairing gate of the first iteration ...
-  min_distance: 0.01       # ... shrinking to this by the last
-  min_points: 30           # fewer pairs: the object keeps the network's pose
-  max_translation: 0.05    # m: a larger motion is not applied
-  max_rotation_deg: 20.0
-  stride: 2                # every stride-th pixel of the network's (virtual-camera) depth
 top_grasps: 5              # per object, in overlay.png, scene.glb and predictions.json
 glb: true                  # write scene.glb
 glb_max_points: 20000      # observed points in scene.glb (subsampled)

@@ -20,7 +20,8 @@ the paper's), ``tables.md``, ``pose_map.png`` and ``success_coverage.png``.
 
 ``run_dir=<stage-2 run folder>`` re-evaluates a finished run from its saved ``config.yaml``
 and a checkpoint (``checkpoint=best``, ``last`` or a path): that checkpoint predicts
-``<the run's data.root>/<split>`` into ``<out_dir>/predictions/predictions.npz`` (every grasp
+``<the run's data.root>/<split>`` (with the depth refinement of ``refine.*``, as ``scenegrasp
+predict`` does) into ``<out_dir>/predictions/predictions.npz`` (every grasp
 kept with its score, as the coverage sweep needs), which is then scored as above; ``root`` and
 ``predictions`` are taken from the run, ``split`` from this config. A stage-1 run has no scenes
 to predict: ``scenegrasp retest run_dir=<it>`` re-tests it (and a stage-2 run's losses).
@@ -258,7 +259,10 @@ def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
     if flavour == "auto":  # the run's own (a NOCS REAL fine-tune says real)
         flavour = str(run_cfg.data.get("flavour") or "auto")
     log.info("predicting %s / %s with %s", root, cfg.split, checkpoint)
-    predictor = Predictor.from_checkpoint(checkpoint, gs_threshold=0.0)
+    from scenegrasp.inference.depth_refine import DepthRefineConfig
+
+    refine = dataclass_from_config(DepthRefineConfig, cfg.get("refine"), "refine")
+    predictor = Predictor.from_checkpoint(checkpoint, gs_threshold=0.0, refine=refine)
     predict_cfg = OmegaConf.create({
         "root": root, "split": str(cfg.split), "flavour": flavour,
         "max_frames": cfg.get("max_frames"), "out_dir": str(out_dir),
