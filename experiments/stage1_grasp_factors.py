@@ -17,12 +17,11 @@ import numpy as np
 import torch
 import trimesh
 
-from scenegrasp.data.scene_data import load_embeddings
 from scenegrasp.evaluation.grasp_success import SceneGeometry, check_grasps
 from scenegrasp.evaluation.oracle import evaluated_instances
 from scenegrasp.evaluation.run import _mesh_lookup, _table_mode
+from scenegrasp.evaluation.stage1_in_scene import Stage1InScene
 from scenegrasp.gripper import grasp_pose
-from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
 from scenegrasp.nocs.root import NocsRoot
 
 TOP = 10
@@ -31,8 +30,8 @@ TOP = 10
 def main(root_dir: str, checkpoint: str, frames: int) -> None:
     root = NocsRoot(root_dir, "test", max_frames=frames)
     mesh_for = _mesh_lookup(root)
-    embeddings = load_embeddings(f"{root_dir}/embeddings.npz")
-    decoder = load_shapegrasp_checkpoint(checkpoint).model.eval()
+    stage1 = Stage1InScene.load(checkpoint, f"{root_dir}/embeddings.npz")
+    embeddings, decoder = stage1.embeddings, stage1.decoder
     checks: dict[str, list[np.ndarray]] = {}
     geometry: dict[str, list[np.ndarray]] = {}
     for i in range(len(root)):

@@ -75,6 +75,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from scenegrasp.geometry.camera import backproject
 from scenegrasp.geometry.sdf import SDFGrid
 from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
@@ -438,8 +439,7 @@ def _background_points(frame: NocsFrame) -> np.ndarray:
     K = frame.intrinsics
     valid = (frame.mask == BACKGROUND_ID) & (frame.depth > 0) & np.isfinite(frame.depth)
     v, u = np.nonzero(valid)
-    z = frame.depth[v, u].astype(np.float64)
-    return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
+    return backproject(u, v, frame.depth[v, u], K)
 
 
 # --------------------------------------------------------------------------------------------

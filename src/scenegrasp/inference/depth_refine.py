@@ -28,7 +28,6 @@ grasp poses and the pose itself (``R' = dR R``, ``t' = dR t + dt``), so
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -38,6 +37,8 @@ from scipy.spatial import cKDTree
 from trimesh.registration import procrustes
 
 from scenegrasp.config import ConfigError
+from scenegrasp.evaluation.pose import rotation_error_deg
+from scenegrasp.geometry.camera import backproject
 
 if TYPE_CHECKING:
     from scenegrasp.inference.predictor import InferenceObject
@@ -110,10 +111,7 @@ def observed_points(depth: np.ndarray, K: np.ndarray, stride: int = 1) -> np.nda
     v, u = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
     z = depth[::stride, ::stride]
     keep = z > 0
-    z, u, v = z[keep].astype(np.float64), u[keep], v[keep]
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
-    return np.stack((x, y, z), axis=1)
+    return backproject(u[keep], v[keep], z[keep], K)
 
 
 def _gates(cfg: DepthRefineConfig) -> np.ndarray:
@@ -150,7 +148,7 @@ def refine_motion(
             step = procrustes(source, target, reflection=False, scale=False, return_cost=False)
         inverse = step @ inverse
     motion = np.linalg.inv(inverse)
-    turn = math.degrees(math.acos(np.clip((np.trace(motion[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    turn = float(rotation_error_deg(motion[:3, :3], np.eye(3)))
     moved_by = np.linalg.norm(motion[:3, :3] @ centre + motion[:3, 3] - centre)
     if moved_by > cfg.max_translation or turn > cfg.max_rotation_deg:
         return None

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import trimesh
 
+from scenegrasp.geometry.camera import backproject
 from scenegrasp.gripper import transform_points
 from scenegrasp.inference.predictor import InferenceObject, check_intrinsics
 from scenegrasp.utils.io import atomic_path, write_bytes_atomic
@@ -128,11 +129,8 @@ def _observed_cloud(
         return None
     step = max(1, int(np.ceil(len(v) / max_points)))
     v, u = v[::step], u[::step]
-    z = depth_m[v, u].astype(np.float64)
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
     colors = np.concatenate([rgb[v, u], np.full((len(v), 1), 255, np.uint8)], axis=1)
-    return trimesh.PointCloud(np.stack([x, y, z], axis=1), colors=colors)
+    return trimesh.PointCloud(backproject(u, v, depth_m[v, u], K), colors=colors)
 
 
 def build_scene(
