@@ -17,3 +17,5 @@ mass_range: [0.05, 1.0]     # kg, clamp of volume x density
 moment_safety_factor: 1.5   # margin on the weight's moment
 angular_acceleration: 10.0  # rad/s^2 the hand may turn at while carrying the object
 up: [0.0, 1.0, 0.0]         # object frame; gravity along -up (canonical objects stand y up)
+support_plane: true         # the table under the object's base blocks approaches (scenes stand objects on it)
+approach_preference: top_down  # tie-break between equally free approaches: top_down or centroid

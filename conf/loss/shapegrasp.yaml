@@ -1,11 +1,12 @@
 # The stage-1 loss: scenegrasp.losses.shape_grasp.ShapeGraspLossConfig (REFERENCE section 4).
-#   L = lambda_shape * Chamfer + lambda_grasp * (gs * L_gs + width * L_gw + 6dof * L_6dof),
+#   L = lambda_shape * Chamfer + lambda_grasp * (gs * L_gs + width * L_gw + 6dof * L_6dof + baseline * L_b),
 # the grasp part only for samples whose Chamfer distance is below theta_chamfer (gate).
 lambda_shape: 0.8
 lambda_grasp: 0.002          # 0.2e-2
 lambda_gs: 1.0
 lambda_width: 1.0
 lambda_6dof: 10.0
+lambda_baseline: 1.0         # 1 - cos(b, b*) on positives: the sign the keypoint term barely sees (0: the paper)
 theta_chamfer: 0.0028        # squared-distance Chamfer, canonical units
 gate: true                   # false: grasp terms from the first step (ablation)
 nn_radius: 0.1               # label transfer radius, Euclidean, canonical units

@@ -22,8 +22,17 @@ For every sampled surface point ``p`` with outward normal ``n``:
    with the object and any other obstacles (:class:`~scenegrasp.grasps.collision.CollisionWorld`,
    e.g. a table) through signed distance fields;
 6. ``gs = 1`` when some approach is free; ``a`` is the centre of the longest circular run of free
-   angles. Ties, and a fully free circle, go to the direction pointing most towards the object's
-   centroid.
+   angles. Ties, and a fully free circle, go to the preferred direction: with
+   ``approach_preference="top_down"`` (default) the hand coming down along ``-up``, leaning
+   slightly along ``up x b`` to break the tie between two opposite side approaches the same way
+   all around the object (for a baseline within 15 deg of vertical: towards the centroid); with
+   ``"centroid"`` the direction pointing most towards the object's centroid.
+
+``support_plane`` (default on) adds the table the object stands on, the half-space below its
+lowest point along ``up``, to the collision world of step 5. Scenes stand objects on their base,
+so without it a third of the labelled approaches come from under the object and hit the table
+there; and the top-down tie-break makes the approach a smooth field over the surface (the
+centroid rule flips at the centroid's height), which a decoder can learn.
 
 Steps 1-2 and the distance field are scale-invariant and done once per object in canonical units
 (:meth:`DenseGraspLabeller.prepare`); only steps 3-6 run per scale. That is why the labels depend
@@ -51,6 +60,8 @@ from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
 
+_PREFERENCES = ("top_down", "centroid")
+
 
 @dataclass(frozen=True)
 class LabellerConfig:
@@ -72,6 +83,8 @@ class LabellerConfig:
     moment_safety_factor: float = 1.5  # margin on the weight's moment
     angular_acceleration: float = 10.0  # rad/s^2 the hand may turn at while carrying the object
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)  # object frame; gravity along -up
+    support_plane: bool = True  # the table under the object's base blocks approaches (step 5)
+    approach_preference: str = "top_down"  # tie-break of step 6: "top_down" or "centroid"
 
     def __post_init__(self) -> None:
         if self.n_points <= 0:
@@ -95,6 +108,15 @@ class LabellerConfig:
             raise ValueError(f"labeller.up must be a non-zero 3-vector, got {self.up}")
         if self.angular_acceleration < 0:
             raise ValueError("labeller.angular_acceleration must be >= 0")
+        if not isinstance(self.support_plane, bool):
+            raise ValueError(
+                f"labeller.support_plane must be true or false, got {self.support_plane!r}"
+            )
+        if self.approach_preference not in _PREFERENCES:
+            raise ValueError(
+                f"labeller.approach_preference must be one of {_PREFERENCES}, "
+                f"got {self.approach_preference!r}"
+            )
         for name in ("grasp_force", "object_density", "moment_safety_factor"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"labeller.{name} must be positive, got {getattr(self, name)}")
@@ -208,6 +230,9 @@ class DenseGraspLabeller:
         if len(idx):
             grid = prepared.sdf.scaled(scale)
             world = CollisionWorld().add_grid(grid)
+            if cfg.support_plane:
+                up = self.up
+                world.add_plane(tuple(up), scale * float((prepared.mesh.vertices @ up).min()))
             if obstacles is not None:
                 world.grids.extend(obstacles.grids)
                 world.planes.extend(obstacles.planes)
@@ -223,7 +248,7 @@ class DenseGraspLabeller:
             free[idx] = ~hit.reshape(len(idx), k)
 
         success = np.asarray(free.any(axis=1))
-        theta = _best_angles(free, angles, e1, e2, baseline, prepared.points, prepared.centroid)
+        theta = _best_angles(free, angles, e1, e2, baseline, self._preferred(prepared))
         approach_out = np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2
         approach_out[~success] = 0.0
         in_range = prepared.has_contact & (width <= grip.max_width)
@@ -246,6 +271,26 @@ class DenseGraspLabeller:
             },
         )
 
+    @property
+    def up(self) -> np.ndarray:
+        """(3,) unit up vector of the object frame."""
+        up = np.asarray(self.config.up, dtype=np.float64)
+        return up / np.linalg.norm(up)
+
+    def _preferred(self, prepared: PreparedObject) -> np.ndarray:
+        """(N, 3) approach direction each point's tie-break leans to (step 6)."""
+        to_centroid = prepared.centroid - prepared.points
+        if self.config.approach_preference == "centroid":
+            return to_centroid
+        # Where the hand cannot come from above, two opposite side approaches often tie (the two
+        # tangents at a tall can's mid-height); a small lean along up x b picks the same one of
+        # them all around the object, so the label stays a smooth field and not a coin flip.
+        baseline = -prepared.normals
+        down = -self.up + 0.1 * np.cross(self.up, baseline)
+        # a baseline within ~15 deg of vertical leaves no usable downward component
+        along_b = np.abs(baseline @ self.up)[:, None]
+        return np.where(along_b < 0.96, down, to_centroid)
+
     def object_mass(self, prepared: PreparedObject, scale: float) -> float:
         """Mass (kg) assumed for the object at ``scale``: density x volume, clamped."""
         lo, hi = self.config.mass_range
@@ -257,7 +302,7 @@ class DenseGraspLabeller:
         """(N,) bool: the pads can hold the object's weight at each point's grasp (step 4)."""
         cfg = self.config
         half_pad = self.gripper.pad_size / 2.0
-        up = np.asarray(cfg.up) / np.linalg.norm(cfg.up)
+        up = self.up
         mass = self.object_mass(prepared, scale)
         centre = prepared.points * scale + 0.5 * width[:, None] * baseline
         lever = prepared.centroid * scale - centre
@@ -337,13 +382,12 @@ def _best_angles(
     e1: np.ndarray,
     e2: np.ndarray,
     baseline: np.ndarray,
-    points: np.ndarray,
-    centroid: np.ndarray,
+    preferred: np.ndarray,
 ) -> np.ndarray:
     """(N,) approach angle per point: the (tested) centre of the longest circular run of free angles.
 
-    Ties (several runs of the longest length, or a fully free circle) go to the direction that
-    points most towards the object's centroid, a choice that does not depend on the frame. The
+    Ties (several runs of the longest length, or a fully free circle) go to the direction closest
+    to ``preferred`` (N, 3), projected onto the plane perpendicular to the baseline. The
     result is snapped to the nearest tested angle (one of the two middle ones of an even run), so
     every returned approach was itself tested free.
     """
@@ -357,9 +401,8 @@ def _best_angles(
     length = run.max(axis=1)
     ends = np.arange(2 * k)[None, :]
     centre = angles[0] + (ends - (length[:, None] - 1) / 2.0) * step  # (N, 2K)
-    to_centre = centroid - points
-    to_centre -= np.sum(to_centre * baseline, axis=1, keepdims=True) * baseline
-    target = np.arctan2(np.sum(to_centre * e2, axis=1), np.sum(to_centre * e1, axis=1))
+    toward = preferred - np.sum(preferred * baseline, axis=1, keepdims=True) * baseline
+    target = np.arctan2(np.sum(toward * e2, axis=1), np.sum(toward * e1, axis=1))
     full = length == k
     score = np.where(run == length[:, None], np.cos(centre - target[:, None]), -np.inf)
     theta = centre[np.arange(n), np.argmax(score, axis=1)]

@@ -201,6 +201,10 @@ def _rate(num: int, den: int) -> float | None:
     return float(num) / den if den else None
 
 
+def _percent(rate: float | None) -> str:
+    return "-" if rate is None else f"{100 * rate:.1f} %"
+
+
 def format_markdown(rows: list[dict[str, Any]]) -> str:
     """The per-category table as Markdown."""
     lines = [
@@ -212,8 +216,8 @@ def format_markdown(rows: list[dict[str, Any]]) -> str:
         neg_held = r["negative_reasons"].get("held", 0)
         lines.append(
             f"| {r['category']} | {r['positives_held']}/{r['positives_total']} "
-            f"({100 * r['positive_hold_rate']:.1f} %) | {r['negatives_failed']}/{r['negatives_total']} "
-            f"({100 * r['negative_fail_rate']:.1f} %) | {r['instances']} | "
+            f"({_percent(r['positive_hold_rate'])}) | {r['negatives_failed']}/{r['negatives_total']} "
+            f"({_percent(r['negative_fail_rate'])}) | {r['instances']} | "
             f"{', '.join(f'{k} {v}' for k, v in sorted(pos_fail.items())) or '-'} | {neg_held} |"
         )
     return "\n".join(lines) + "\n"

@@ -5,6 +5,7 @@ Per sample (one object at one scale), with predicted cloud ``P_hat`` (N points) 
 
     L = lambda_shape * mean_b chamfer_b + lambda_grasp * L_grasp
     L_grasp = lambda_gs * L_gs + lambda_width * L_gw + lambda_6dof * L_6dof
+              + lambda_baseline * L_b
 
 ``chamfer`` is the squared-distance bidirectional Chamfer distance of
 :mod:`scenegrasp.losses.chamfer`, against ``gt_points`` (the complete labelled surface; the
@@ -40,6 +41,12 @@ label and are left out of every term.
   keypoints of the predicted and the GT grasp, minimised over the GT keypoints and their
   finger-swapped twin and over the sign of the predicted baseline
   (:func:`grasp_keypoint_distance` explains the flip).
+
+* ``L_b`` (baseline direction): on the same positive pairs, ``1 - cos(b_hat, b*)``. The keypoint
+  term's minimum over the finger-swapped twin charges a baseline pointing out of the object only
+  ``w`` (the GT width at the pair), a few millimetres on a thin wall, so without ``L_b`` the sign is
+  left unlearned (measured on stage1_cpu: the decoded baseline 32-112 deg from the inward normal
+  per category). ``lambda_baseline = 0`` is the paper's loss.
 
 Positive pairs (``pairing``): ``"pred_to_gt"`` (default) pairs each predicted point with its nearest
 GT point within the radius and keeps the pair if that GT point is a positive (``gt_success = 1``
@@ -83,7 +90,7 @@ class ShapeGraspLossConfig:
 
     Attributes:
         lambda_shape, lambda_grasp: weights of the mean Chamfer distance and of ``L_grasp``.
-        lambda_gs, lambda_width, lambda_6dof: weights inside ``L_grasp``.
+        lambda_gs, lambda_width, lambda_6dof, lambda_baseline: weights inside ``L_grasp``.
         theta_chamfer: gate threshold on the per-sample squared Chamfer distance (canonical).
         gate: False trains the grasp terms from the first step (ablation).
         nn_radius: label-transfer radius, Euclidean, canonical units.
@@ -118,6 +125,7 @@ class ShapeGraspLossConfig:
     lambda_gs: float = 1.0
     lambda_width: float = 1.0
     lambda_6dof: float = 10.0
+    lambda_baseline: float = 1.0
     theta_chamfer: float = 0.0028
     gate: bool = True
     nn_radius: float = 0.1
@@ -135,7 +143,14 @@ class ShapeGraspLossConfig:
     check_inputs: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("lambda_shape", "lambda_grasp", "lambda_gs", "lambda_width", "lambda_6dof"):
+        for name in (
+            "lambda_shape",
+            "lambda_grasp",
+            "lambda_gs",
+            "lambda_width",
+            "lambda_6dof",
+            "lambda_baseline",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 <= value < float("inf")):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -413,7 +428,8 @@ class ShapeGraspLossOutput:
         loss: the total L.
         loss_shape: mean Chamfer distance over the batch.
         loss_grasp: ``L_grasp`` (before ``lambda_grasp``).
-        loss_gs, loss_width, loss_6dof: its parts (before their lambdas; 6-DoF in metres).
+        loss_gs, loss_width, loss_6dof, loss_baseline: its parts (before their lambdas; 6-DoF in
+            metres).
         chamfer: (B,) per-sample Chamfer distance.
         gate: (B,) bool, samples whose grasp terms counted.
     """
@@ -424,6 +440,7 @@ class ShapeGraspLossOutput:
     loss_gs: Tensor
     loss_width: Tensor
     loss_6dof: Tensor
+    loss_baseline: Tensor
     chamfer: Tensor
     gate: Tensor
 
@@ -436,6 +453,7 @@ class ShapeGraspLossOutput:
             "loss_gs": self.loss_gs.detach(),
             "loss_width": self.loss_width.detach(),
             "loss_6dof": self.loss_6dof.detach(),
+            "loss_baseline": self.loss_baseline.detach(),
             "gate_fraction": self.gate.float().mean(),
         }
 
@@ -446,8 +464,8 @@ def _grasp_terms(
     terms: ChamferTerms,
     sel: Tensor,
     cfg: ShapeGraspLossConfig,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """(L_gs, L_gw, L_6dof) over the selected samples ``sel`` (int64 indices into B)."""
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """(L_gs, L_gw, L_6dof, L_b) over the selected samples ``sel`` (int64 indices into B)."""
 
     def pick(t: Tensor) -> Tensor:
         return t.index_select(0, sel)
@@ -526,7 +544,12 @@ def _grasp_terms(
         dist = dist * torch.sigmoid(pred_logit)
     six_sample, six_def = masked_mean(dist, mask)
     loss_6dof = mean_over_defined(six_sample, six_def)
-    return loss_gs, loss_width, loss_6dof
+
+    # L_b: the baseline's direction, sign included.
+    cos_b = F.cosine_similarity(pred_b, pair_b.to(pred_b.dtype), dim=-1, eps=1e-8)
+    b_sample, b_def = masked_mean(1.0 - cos_b, mask)
+    loss_baseline = mean_over_defined(b_sample, b_def)
+    return loss_gs, loss_width, loss_6dof, loss_baseline
 
 
 def shape_grasp_loss(
@@ -568,11 +591,14 @@ def shape_grasp_loss(
             (getattr(output, k)[:0].sum() for k in _GRASP_HEADS),
             start=loss_shape.new_zeros(()),
         )
-        loss_gs = loss_width = loss_6dof = zero
+        loss_gs = loss_width = loss_6dof = loss_baseline = zero
     else:
-        loss_gs, loss_width, loss_6dof = _grasp_terms(output, batch, terms, sel, cfg)
+        loss_gs, loss_width, loss_6dof, loss_baseline = _grasp_terms(output, batch, terms, sel, cfg)
     loss_grasp = (
-        cfg.lambda_gs * loss_gs + cfg.lambda_width * loss_width + cfg.lambda_6dof * loss_6dof
+        cfg.lambda_gs * loss_gs
+        + cfg.lambda_width * loss_width
+        + cfg.lambda_6dof * loss_6dof
+        + cfg.lambda_baseline * loss_baseline
     )
     loss = cfg.lambda_shape * loss_shape + cfg.lambda_grasp * loss_grasp
     return ShapeGraspLossOutput(
@@ -582,6 +608,7 @@ def shape_grasp_loss(
         loss_gs=loss_gs,
         loss_width=loss_width,
         loss_6dof=loss_6dof,
+        loss_baseline=loss_baseline,
         chamfer=chamfer,
         gate=gate,
     )

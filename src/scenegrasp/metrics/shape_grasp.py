@@ -40,8 +40,10 @@ the per-category values:
   (``gt_success = 1`` and ``gt_width_bin >= 0``): arg-max bin == GT bin / within one bin.
 * ``approach_err_deg``: on the same points, mean angle (degrees) between the predicted approach
   and the GT approach of the paired point.
+* ``baseline_err_deg``: the same for the baseline, sign included (a baseline pointing out of the
+  object is 180 deg off: eq. 1 then puts the grasp outside it).
 
-Accuracies and the approach error pool the points of the group (micro average).
+Accuracies and the angle errors pool the points of the group (micro average).
 """
 
 from __future__ import annotations
@@ -78,10 +80,19 @@ GRASP_KEYS = (
     "width_acc",
     "width_acc_1bin",
     "approach_err_deg",
+    "baseline_err_deg",
 )
 ECE_BINS = 15
 
-_GRASP_BATCH_KEYS = ("scale", "category", "gt_points", "gt_success", "gt_approach", "gt_width_bin")
+_GRASP_BATCH_KEYS = (
+    "scale",
+    "category",
+    "gt_points",
+    "gt_success",
+    "gt_approach",
+    "gt_baseline",
+    "gt_width_bin",
+)
 
 
 def category_name(category_id: int) -> str:
@@ -135,13 +146,14 @@ def dense_grasp_stats(
     ``nn_radius`` (Euclidean, canonical); other points are left out.
 
     Args:
-        output: any object with ``points``, ``grasp_logit``, ``width_logits``, ``approach``.
+        output: any object with ``points``, ``grasp_logit``, ``width_logits``, ``approach``,
+            ``baseline``.
         batch: ``category`` (B,), ``gt_points``, ``gt_success``, ``gt_approach``,
-            ``gt_width_bin``.
+            ``gt_baseline``, ``gt_width_bin``.
     Returns:
         Per labelled point (P,): ``gs_prob`` float, ``gs_target`` float {0, 1},
         ``gs_category`` int64. Per sample (B,): ``width_correct``, ``width_correct_1bin``,
-        ``width_count``, ``approach_err_sum`` (degrees), ``approach_count``, ``category``,
+        ``width_count``, ``approach_err_sum``, ``baseline_err_sum`` (degrees), ``approach_count``, ``category``,
         ``object_ap`` (the sample's own AP; NaN without a positive label).
         The accuracy threshold is applied by :func:`summarize_dense_grasps`.
         ``terms``: the nearest neighbours of (output.points, gt_points), when already computed.
@@ -160,6 +172,9 @@ def dense_grasp_stats(
     err = approach_angle_deg(
         output.approach.detach().float(), gather_points(batch["gt_approach"].float(), idx)
     )
+    b_err = approach_angle_deg(
+        output.baseline.detach().float(), gather_points(batch["gt_baseline"].float(), idx)
+    )
     zero = torch.zeros_like(err)
     object_ap = torch.stack(
         [average_precision(prob[b][valid[b]], target[b][valid[b]]) for b in range(len(prob))]
@@ -172,6 +187,7 @@ def dense_grasp_stats(
         "width_correct_1bin": (positive & ((pred_bin - gt_bin).abs() <= 1)).sum(dim=1),
         "width_count": positive.sum(dim=1),
         "approach_err_sum": torch.where(positive, err, zero).sum(dim=1),
+        "baseline_err_sum": torch.where(positive, b_err, zero).sum(dim=1),
         "approach_count": positive.sum(dim=1),
         "category": category,
         "object_ap": object_ap.to(prob.device),
@@ -263,6 +279,9 @@ def summarize_dense_grasps(
         out["approach_err_deg" + suffix] = _ratio(
             states["approach_err_sum"][s_sel], states["approach_count"][s_sel]
         )
+        out["baseline_err_deg" + suffix] = _ratio(
+            states["baseline_err_sum"][s_sel], states["approach_count"][s_sel]
+        )
     return out
 
 
@@ -341,6 +360,7 @@ _GRASP_STATES = (
     "width_correct_1bin",
     "width_count",
     "approach_err_sum",
+    "baseline_err_sum",
     "approach_count",
     "category",
     "object_ap",
@@ -385,7 +405,7 @@ class ShapeGraspMetric(Metric):
             validate_shape_grasp_inputs(
                 output,
                 batch,
-                output_keys=("points", "grasp_logit", "width_logits", "approach"),
+                output_keys=("points", "grasp_logit", "width_logits", "approach", "baseline"),
                 batch_keys=_GRASP_BATCH_KEYS,
             )
         pred = output.points.detach()

@@ -5,7 +5,8 @@
 
 * ``training_step``: :func:`~scenegrasp.losses.shape_grasp.shape_grasp_loss`, every term logged
   per step as ``train/<key>`` (``train/loss``, ``train/loss_shape``, ``train/loss_grasp``,
-  ``train/loss_gs``, ``train/loss_width``, ``train/loss_6dof``, ``train/gate_fraction``;
+  ``train/loss_gs``, ``train/loss_width``, ``train/loss_6dof``, ``train/loss_baseline``,
+  ``train/gate_fraction``;
   under DDP ``train/loss`` is the mean over the processes, the other terms rank 0's);
 * ``validation_step`` / ``test_step``: ``<split>/loss`` (epoch mean) and the stage-1 metrics
   (:class:`~scenegrasp.metrics.shape_grasp.ShapeGraspMetric`, DDP-synced by torchmetrics)

@@ -12,6 +12,7 @@ reads the real NOCS ``obj_models`` (which simply has no ``grasp_labels``).
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from dataclasses import dataclass
@@ -53,6 +54,19 @@ class ObjectSet:
 
     def splits(self) -> list[str]:
         return self.models.splits()
+
+    @property
+    def config_hash(self) -> str | None:
+        """The generating config's hash from ``manifest.json`` (None for a root without one, e.g.
+        the real NOCS ``obj_models``): what derived data (scenes) records to notice a rebuilt set."""
+        path = self.root / "manifest.json"
+        if not path.is_file():
+            return None
+        try:
+            value = json.loads(path.read_text()).get("config_hash")
+        except (OSError, ValueError, AttributeError):
+            return None
+        return str(value) if value is not None else None
 
     def items(self, split: str, category: str | None = None) -> list[ObjectItem]:
         """Instances of ``split`` (optionally one category), sorted by category then id."""

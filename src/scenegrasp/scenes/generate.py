@@ -156,13 +156,16 @@ def _run_scene(task: SceneTask) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def _hashed_config(cfg: DictConfig) -> dict[str, Any]:
-    """The part of the config that decides the output (not workers, paths of logs, ...)."""
+def _hashed_config(cfg: DictConfig, object_set: ObjectSet) -> dict[str, Any]:
+    """The part of the config that decides the output (not workers, paths of logs, ...). The
+    object set's own hash is part of it: a set rebuilt in place (new labels) makes the old scenes
+    stale, so resuming them is refused instead of mixing two labellings."""
     node = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(node, dict)
     return {"format_version": FORMAT_VERSION, "scenes": node.get("scenes"),
             "seed": node.get("seed"),
-            "objects_root": str(Path(str(node["objects_root"])).resolve())}  # fmt: skip
+            "objects_root": str(Path(str(node["objects_root"])).resolve()),
+            "objects_config_hash": object_set.config_hash}  # fmt: skip
 
 
 def _diff_keys(old: Any, new: Any, prefix: str = "") -> list[str]:
@@ -294,7 +297,7 @@ def generate_scenes(cfg: DictConfig) -> Path:
         ObjectPool(object_set, split, scene_config.layout.categories)  # names a missing split
     out_dir = Path(str(cfg.out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
-    hashed = _hashed_config(cfg)
+    hashed = _hashed_config(cfg, object_set)
     config_hash = stable_hash(hashed)
     workers = min(worker_count(cfg.get("workers")), len(tasks))
 

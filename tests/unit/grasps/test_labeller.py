@@ -13,8 +13,9 @@ from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
 
 GRIPPER = PandaGripper()
-# Light objects: the geometric tests below are about contacts and collisions, not weight
-CFG = LabellerConfig(n_points=768, n_approaches=12, mass_range=(0.01, 0.05))
+# Light objects, no support plane: the geometric tests below are about contacts and collisions,
+# not weight, and their meshes do not stand on their canonical base
+CFG = LabellerConfig(n_points=768, n_approaches=12, mass_range=(0.01, 0.05), support_plane=False)
 
 
 @pytest.fixture(scope="module")
@@ -230,7 +231,7 @@ def test_heavy_bar_is_only_graspable_near_its_centre_of_mass():
     the closing axis (and the moment to turn it) grows with the distance d from the centre;
     torsional friction of the pads (2 * 2/3 * mu * F * a) holds it only up to a d_max."""
     bar = trimesh.creation.box((0.4, 0.03, 0.03))
-    cfg = LabellerConfig(n_points=1500, n_approaches=12)
+    cfg = LabellerConfig(n_points=1500, n_approaches=12, support_plane=False)  # weight only
     lab = DenseGraspLabeller(cfg).label(bar, [1.0], seed=8)[0]
     mass = cfg.object_density * 0.4 * 0.03 * 0.03
     limit = 2 * (2 / 3) * cfg.friction * cfg.grasp_force * GRIPPER.pad_size / 2
@@ -263,8 +264,43 @@ def test_best_angle_is_always_one_of_the_tested_free_angles():
     baseline = np.tile([0.0, 0.0, 1.0], (3, 1))
     e1, e2 = _perpendicular_basis(baseline)
     points = np.array([[0.3, 0.1, 0.0], [0.2, -0.4, 0.0], [0.1, 0.1, 0.0]])
-    theta = _best_angles(free, angles, e1, e2, baseline, points, np.zeros(3))
+    theta = _best_angles(free, angles, e1, e2, baseline, -points)
     index = np.round(theta / (2 * np.pi / k)).astype(int) % k
     np.testing.assert_allclose(theta, angles[index], atol=1e-12)
     assert free[np.arange(3), index].all()
     assert index[2] == 2  # an odd run's centre
+
+
+def test_support_plane_on_a_standing_can():
+    """A y-up can on its support: no labelled approach comes from under it (the unsupported
+    labels send the lower half's hand up through where the table is), the fingers do not reach
+    below the base, and the top of the side keeps its approach from above."""
+    can = trimesh.creation.cylinder(radius=0.03, height=0.1, sections=64)
+    can.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))  # z -> y
+    alone = DenseGraspLabeller(replace(CFG, approach_preference="centroid"))
+    old = alone.label(can, [1.0], seed=3)[0]
+    standing = DenseGraspLabeller(replace(CFG, support_plane=True)).label(can, [1.0], seed=3)[0]
+    y_old, y_new = old.points[:, 1], standing.points[:, 1]
+    side_old = _side(old, axis=1) & old.success
+    side_new = _side(standing, axis=1) & standing.success
+    assert np.all(old.approach[side_old & (y_old < -0.03), 1] > 0.95)
+    assert side_new.sum() > 300 and np.all(standing.approach[side_new, 1] < 0.05)
+    # a pad is 2 cm wide: the side within a centimetre of the base cannot be gripped any more
+    assert not standing.success[_side(standing, axis=1) & (y_new < -0.041)].any()
+    assert np.all(standing.approach[side_new & (y_new > 0.03), 1] < -0.95)
+    with pytest.raises(ValueError, match="approach_preference"):
+        LabellerConfig(approach_preference="sideways")
+
+
+def test_top_down_tie_break_prefers_the_hand_from_above():
+    from scenegrasp.grasps.labeller import _best_angles, _perpendicular_basis
+
+    k = 8
+    angles = 2 * np.pi * np.arange(k) / k
+    baseline = np.tile([1.0, 0.0, 0.0], (2, 1))  # horizontal closing, y up
+    e1, e2 = _perpendicular_basis(baseline)
+    free = np.ones((2, k), dtype=bool)
+    down = np.tile([0.0, -1.0, 0.0], (2, 1))
+    theta = _best_angles(free, angles, e1, e2, baseline, down)
+    approach = np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2
+    np.testing.assert_allclose(approach, down, atol=1e-9)

@@ -270,7 +270,7 @@ def test_total_loss_composition_and_log_dict():
     batch = make_batch(b=2, m=32)
     res = shape_grasp_loss(Leaves(batch["gt_points"]).out(), batch)
     assert res.gate.all() and res.loss_shape.item() == 0.0
-    grasp = res.loss_gs + res.loss_width + 10.0 * res.loss_6dof
+    grasp = res.loss_gs + res.loss_width + 10.0 * res.loss_6dof + res.loss_baseline
     assert res.loss_grasp.item() == pytest.approx(grasp.item())
     assert res.loss.item() == pytest.approx(0.002 * grasp.item())
     logged = res.log_dict()
@@ -281,6 +281,7 @@ def test_total_loss_composition_and_log_dict():
         "loss_gs",
         "loss_width",
         "loss_6dof",
+        "loss_baseline",
         "gate_fraction",
     }
     assert logged["gate_fraction"].item() == 1.0 and not logged["loss"].requires_grad
@@ -472,6 +473,26 @@ def test_6dof_loss_is_in_metres():
         # gt_contact="pred": only the orientation is measured.
         res = shape_grasp_loss(out, batch, ShapeGraspLossConfig(gt_contact="pred"))
         assert res.loss_6dof.item() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_baseline_term_charges_the_sign_the_keypoint_term_barely_sees():
+    """On a thin wall (one bin, 4 mm) a baseline pointing out of the object costs the keypoint
+    term only the width; L_b charges it 2 (cos = -1) and 0 for the right sign."""
+    out, batch = _single_sample(1, [1], [0])
+    right = shape_grasp_loss(out, batch)
+    assert right.loss_baseline.item() == pytest.approx(0.0, abs=1e-12)
+    flipped = dataclasses.replace(out, baseline=-out.baseline)
+    wrong = shape_grasp_loss(flipped, batch)
+    assert wrong.loss_baseline.item() == pytest.approx(2.0, rel=1e-9)
+    assert wrong.loss_6dof.item() <= batch["gt_width"].item() + 1e-9
+    # a quarter turn: 1 - cos 90 deg
+    turned = dataclasses.replace(out, baseline=torch.tensor([[[1.0, 0.0, 0.0]]]).double())
+    assert shape_grasp_loss(turned, batch).loss_baseline.item() == pytest.approx(1.0, rel=1e-9)
+    paper = ShapeGraspLossConfig(lambda_baseline=0.0)
+    res = shape_grasp_loss(flipped, batch, paper)
+    assert res.loss_grasp.item() == pytest.approx(
+        (res.loss_gs + res.loss_width + 10.0 * res.loss_6dof).item()
+    )
 
 
 def test_6dof_gradient_stops_at_points_by_default():

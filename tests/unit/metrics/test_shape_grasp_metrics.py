@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -143,6 +144,7 @@ def test_grasp_metrics_hand_values_and_categories():
     assert res["gs_acc/mug"].item() == pytest.approx(4 / 5)
     assert res["width_acc/mug"].item() == pytest.approx(1.0)
     assert res["approach_err_deg/mug"].item() == pytest.approx(30.0, abs=1e-4)
+    assert res["baseline_err_deg"].item() == pytest.approx(0.0, abs=1e-4)  # predicted = GT
     # Overall keys pool the points of both categories.
     pooled_ap = average_precision(
         torch.tensor([0.9, 0.8, 0.7, 0.6, 0.2, 0.3, 0.4, 0.55, 0.1, 0.1]),
@@ -229,6 +231,7 @@ def _random_batch(b, n, seed):
         "gt_points": gt,
         "gt_success": success,
         "gt_approach": torch.nn.functional.normalize(torch.randn(b, n, 3, generator=g), dim=-1),
+        "gt_baseline": torch.nn.functional.normalize(torch.randn(b, n, 3, generator=g), dim=-1),
         "gt_width_bin": wbin,
     }
     return out, batch
@@ -336,3 +339,13 @@ def test_ddp_gloo_sync_matches_single_process(tmp_path):
     ref.update(out, batch)
     for k, v in ref.compute().items():
         assert got[k] == pytest.approx(v.item(), nan_ok=True), k
+
+
+def test_baseline_error_sees_the_sign():
+    out, batch = _stack([A], categories=[1])
+    flipped = dataclasses.replace(out, baseline=-out.baseline)
+    metric = ShapeGraspMetric()
+    metric.update(flipped, batch)
+    res = metric.compute()
+    assert res["baseline_err_deg"].item() == pytest.approx(180.0, abs=1e-3)
+    assert res["approach_err_deg/bottle"].item() == pytest.approx((0 + 30 + 90) / 3, abs=1e-4)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -156,6 +157,20 @@ def test_a_different_config_is_refused_unless_overwrite(tmp_path, tiny_object_se
         run_generate_scenes(_cfg(tmp_path, tiny_object_set, *base, "seed=1"))
     root = run_generate_scenes(_cfg(tmp_path, tiny_object_set, *base, "seed=1", "overwrite=true"))
     assert (root / "train" / "00000" / SCENE_MARKER).is_file()
+
+
+def test_scenes_of_a_rebuilt_object_set_are_refused_unless_overwrite(tmp_path, tiny_object_set):
+    objects = tmp_path / "objects"
+    shutil.copytree(tiny_object_set, objects)
+    manifest = objects / "manifest.json"
+    manifest.write_text(json.dumps({"config_hash": "0123456789abcdef"}))
+    base = ("scenes.splits={train: 1, val: 0, test: 0}", "contact_sheet.enabled=false")
+    run_generate_scenes(_cfg(tmp_path, objects, *base))
+    run_generate_scenes(_cfg(tmp_path, objects, *base))  # unchanged: resumes
+    manifest.write_text(json.dumps({"config_hash": "fedcba9876543210"}))  # rebuilt in place
+    with pytest.raises(ConfigError, match="objects_config_hash"):
+        run_generate_scenes(_cfg(tmp_path, objects, *base))
+    run_generate_scenes(_cfg(tmp_path, objects, *base, "overwrite=true"))
 
 
 def test_bad_config_and_missing_objects_are_named(tmp_path, tiny_object_set):

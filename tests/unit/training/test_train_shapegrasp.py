@@ -94,6 +94,7 @@ def test_run_writes_checkpoints_metrics_logs_and_config(trained):
     assert on_disk == json.loads(json.dumps(summary))
     for key in ("test/loss", "test/chamfer", "test/chamfer_cm", "test/gs_ap", "test/gs_acc",
                 "test/width_acc", "test/width_acc_1bin", "test/approach_err_deg",
+                "test/baseline_err_deg",
                 "test/gs_ap_object", "test/gs_ece", "test/gs_brier", "test/gs_acc_all_negative",
                 "test/prior_gs_ap", "test/prior_gs_ap_object", "test/prior_gs_ece"):  # fmt: skip
         assert key in summary["test"], key
