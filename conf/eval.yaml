@@ -12,6 +12,7 @@ defaults:
   - paths: default
   - hydra: default
   - refine: default          # with run_dir: the prediction's depth refinement (conf/refine/)
+  - grasp_filter: default    # grasps hitting the observed depth dropped (conf/grasp_filter/)
   - _self_
 
 task_name: eval

@@ -12,6 +12,7 @@ defaults:
   - paths: default
   - hydra: default
   - refine: default          # conf/refine/default.yaml: refine.mode=none turns it off
+  - grasp_filter: default    # grasps hitting the observed depth dropped (conf/grasp_filter/)
   - _self_
 
 task_name: predict

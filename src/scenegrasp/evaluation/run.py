@@ -20,8 +20,8 @@ the paper's), ``tables.md``, ``pose_map.png`` and ``success_coverage.png``.
 
 ``run_dir=<stage-2 run folder>`` re-evaluates a finished run from its saved ``config.yaml``
 and a checkpoint (``checkpoint=best``, ``last`` or a path): that checkpoint predicts
-``<the run's data.root>/<split>`` (with the depth refinement of ``refine.*``, as ``scenegrasp
-predict`` does) into ``<out_dir>/predictions/predictions.npz`` (every grasp
+``<the run's data.root>/<split>`` (with the depth refinement of ``refine.*`` and the grasp
+filter of ``grasp_filter.*``, as ``scenegrasp predict`` does) into ``<out_dir>/predictions/predictions.npz`` (every grasp
 kept with its score, as the coverage sweep needs), which is then scored as above; ``root`` and
 ``predictions`` are taken from the run, ``split`` from this config. A stage-1 run has no scenes
 to predict: ``scenegrasp retest run_dir=<it>`` re-tests it (and a stage-2 run's losses).
@@ -38,6 +38,7 @@ do not use is refused, naming the file and key, before anything is built or eval
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -54,6 +55,7 @@ from scenegrasp.evaluation.pose import GTFrame, GTObject, PoseEvalConfig, gt_sym
 from scenegrasp.evaluation.predictions import FramePrediction, PredictionSet, load_predictions
 from scenegrasp.evaluation.shape import ChamferAccumulator, match_for_shape
 from scenegrasp.evaluation.stage1_in_scene import Stage1InScene, stage1_frame
+from scenegrasp.inference.grasp_filter import GraspFilterConfig
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import CATEGORY_NAMES
@@ -139,6 +141,7 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
     pose_cfg = dataclass_from_config(PoseEvalConfig, cfg.get("pose"), "pose")
     use_oracle = str(cfg.predictions) == "oracle"
     stage1 = _stage1(cfg) if str(cfg.predictions) == "stage1" else None
+    grasp_filter = dataclass_from_config(GraspFilterConfig, cfg.get("grasp_filter"), "grasp_filter")
     generated = use_oracle or stage1 is not None  # predictions made here from the ground truth
     predictions: PredictionSet | None = None
     if not generated:
@@ -166,7 +169,7 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
         if use_oracle:
             pred: FramePrediction | None = oracle_frame(frame, gt_grasps, mesh_for, oracle)
         elif stage1 is not None:
-            pred = stage1_frame(frame, stage1, int(cfg.min_visible_pixels))
+            pred = stage1_frame(frame, stage1, int(cfg.min_visible_pixels), grasp_filter)
         else:
             assert predictions is not None
             pred = predictions.frames.get(frame.frame_id)
@@ -208,6 +211,7 @@ def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
         out["oracle"] = OmegaConf.to_container(cfg.oracle, resolve=True)
     if stage1 is not None:
         out["stage1"] = OmegaConf.to_container(cfg.stage1, resolve=True)
+        out["grasp_filter"] = dataclasses.asdict(grasp_filter)
     grasp_result = grasp_eval.compute() if n_grasp_frames else None
     out["grasps"] = grasp_result.metrics("grasp") if grasp_result is not None else {}
     out["_grasp_curve"] = grasp_result.curve if grasp_result is not None else None
@@ -262,7 +266,10 @@ def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
     from scenegrasp.inference.depth_refine import DepthRefineConfig
 
     refine = dataclass_from_config(DepthRefineConfig, cfg.get("refine"), "refine")
-    predictor = Predictor.from_checkpoint(checkpoint, gs_threshold=0.0, refine=refine)
+    grasp_filter = dataclass_from_config(GraspFilterConfig, cfg.get("grasp_filter"), "grasp_filter")
+    predictor = Predictor.from_checkpoint(
+        checkpoint, gs_threshold=0.0, refine=refine, grasp_filter=grasp_filter
+    )
     predict_cfg = OmegaConf.create({
         "root": root, "split": str(cfg.split), "flavour": flavour,
         "max_frames": cfg.get("max_frames"), "out_dir": str(out_dir),

@@ -24,11 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from scenegrasp.config import ConfigError
 from scenegrasp.evaluation.oracle import evaluated_instances
 from scenegrasp.evaluation.predictions import FramePrediction, Grasps, PredictedObject
 from scenegrasp.gripper import grasp_pose
+from scenegrasp.inference.depth_refine import observed_points
+from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points
 from scenegrasp.models.scene_net.decode import ShapeDecoder
 from scenegrasp.nocs.frame import NocsFrame
 
@@ -76,10 +79,11 @@ class Stage1InScene:
         return cls(model, table)
 
 
-def stage1_frame(frame: NocsFrame, stage1: Stage1InScene,
-                 min_visible_pixels: int = 1) -> FramePrediction:  # fmt: skip
+def stage1_frame(frame: NocsFrame, stage1: Stage1InScene, min_visible_pixels: int = 1,
+                 grasp_filter: GraspFilterConfig | None = None) -> FramePrediction:  # fmt: skip
     """The frame's evaluated objects, each decoded by stage 1 at its ground-truth scale and
-    placed at its ground-truth pose (module docstring).
+    placed at its ground-truth pose (module docstring); with ``grasp_filter`` (mode depth) the
+    grasps whose hand hits the frame's depth are dropped, as the predictor does.
 
     Raises:
         ConfigError: an object's model has no embedding (the file was made for another root).
@@ -101,6 +105,9 @@ def stage1_frame(frame: NocsFrame, stage1: Stage1InScene,
     category = torch.tensor([g.class_id for g in gts], dtype=torch.int64)
     with torch.inference_mode():
         out = stage1.decoder.decode(embedding.float(), scale, category)
+    scene = None
+    if grasp_filter is not None and grasp_filter.mode != "none":
+        scene = cKDTree(observed_points(frame.depth, frame.intrinsics, grasp_filter.stride))
     objects = []
     for k, gt in enumerate(gts):
         R, t, s = np.asarray(gt.rotation, np.float64), np.asarray(gt.translation), scales[k]
@@ -111,6 +118,9 @@ def stage1_frame(frame: NocsFrame, stage1: Stage1InScene,
         width = out.width[k].double().cpu().numpy()
         success = np.clip(out.grasp_prob[k].double().cpu().numpy(), 0.0, 1.0)
         poses = grasp_pose(points, approach, baseline, width)
+        if scene is not None and grasp_filter is not None:
+            keep = free_of_points(poses, np.maximum(width, 0.0), scene, grasp_filter)
+            poses, width, success = poses[keep], width[keep], success[keep]
         objects.append(
             PredictedObject(
                 class_id=gt.class_id,

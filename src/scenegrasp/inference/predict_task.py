@@ -21,7 +21,6 @@ into one ``predictions.npz`` (and a ``predictions.json`` summary with frames per
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -34,6 +33,7 @@ from omegaconf import DictConfig, OmegaConf
 from scenegrasp.config import dataclass_from_config
 from scenegrasp.evaluation.predictions import PredictionSet
 from scenegrasp.inference.depth_refine import DepthRefineConfig
+from scenegrasp.inference.grasp_filter import GraspFilterConfig
 from scenegrasp.inference.overlay import build_scene, draw_overlay, write_glb, write_png
 from scenegrasp.inference.predictor import (
     InferenceObject,
@@ -169,6 +169,8 @@ def _predictor(cfg: DictConfig) -> Predictor:
                 "max_peaks": int(cfg.get("max_peaks", 50)),
                 "gs_threshold": float(cfg.get("gs_threshold", 0.5)),
                 "refine": dataclass_from_config(DepthRefineConfig, cfg.get("refine"), "refine"),
+                "grasp_filter": dataclass_from_config(GraspFilterConfig, cfg.get("grasp_filter"),
+                                                      "grasp_filter"),
                 **overrides}  # fmt: skip
     if cfg.get("onnx_dir"):
         if cfg.get("scene_checkpoint"):
@@ -209,13 +211,13 @@ def predict_split(cfg: DictConfig, predictor: Predictor) -> dict[str, Any]:
             )
     path = PredictionSet.from_frames(
         frames, method="scenegrasp", scene_checkpoint=_source(cfg),
-        root=str(cfg.root), split=str(cfg.split), refine=dataclasses.asdict(predictor.refine),
+        root=str(cfg.root), split=str(cfg.split), **predictor.post_processing,
     ).save(out_dir / "predictions.npz")  # fmt: skip
     seconds = time.perf_counter() - t0
     summary = {"root": str(cfg.root), "split": str(cfg.split), "frames": len(root),
                "num_objects": n_objects, "seconds": seconds,
                "frames_per_s": len(root) / seconds if seconds > 0 else None,
-               "scene_checkpoint": _source(cfg), "refine": dataclasses.asdict(predictor.refine),
+               "scene_checkpoint": _source(cfg), **predictor.post_processing,
                "files": [path.name]}  # fmt: skip
     write_json_atomic(out_dir / "predictions.json", summary)
     log.info("%d frames, %d objects -> %s (score it: scenegrasp eval predictions=%s root=%s "
@@ -235,7 +237,7 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
     top = int(cfg.get("top_grasps", 5))
     frame = to_frame_prediction(frame_id, objects)
     PredictionSet.from_frames([frame], method="scenegrasp", scene_checkpoint=_source(cfg),
-                              refine=dataclasses.asdict(predictor.refine)).save(
+                              **predictor.post_processing).save(
         out_dir / "predictions.npz"
     )  # fmt: skip
     write_png(out_dir / "overlay.png", draw_overlay(rgb, K, objects, top_grasps=top))
@@ -251,7 +253,7 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
         "image_size": [int(rgb.shape[0]), int(rgb.shape[1])],
         "intrinsics": _floats(K),
         "resampled_to_training_camera": predictor.train_camera is not None and predictor.resample,
-        "refine": dataclasses.asdict(predictor.refine),
+        **predictor.post_processing,
         "scene_checkpoint": _source(cfg),
         "num_objects": len(objects),
         "objects": [object_summary(o, top) for o in objects],

@@ -42,6 +42,7 @@ root's ``manifest.json`` when the checkpoint names it, or takes it as an argumen
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -65,6 +66,7 @@ from scenegrasp.evaluation.predictions import (
     validate_objects,
 )
 from scenegrasp.inference.depth_refine import DepthRefineConfig, refine_objects
+from scenegrasp.inference.grasp_filter import GraspFilterConfig, filter_grasps
 from scenegrasp.models.scene_module import load_scene_net
 from scenegrasp.models.scene_net.decode import ObjectPrediction, ShapeDecoder, decode_scene
 from scenegrasp.models.scene_net.network import (
@@ -454,6 +456,9 @@ class Predictor:
         refine: move each object's decoded surface onto the observed depth
             (:mod:`~scenegrasp.inference.depth_refine`): a :class:`DepthRefineConfig` or its
             fields as a mapping; ``None``: its defaults (off).
+        grasp_filter: drop the grasps whose hand would hit the observed depth
+            (:mod:`~scenegrasp.inference.grasp_filter`), after the refinement; a
+            :class:`GraspFilterConfig` or a mapping; ``None``: off.
     """
 
     def __init__(
@@ -472,6 +477,7 @@ class Predictor:
         device: str | torch.device = "cpu",
         channels_last: bool = True,
         refine: DepthRefineConfig | Mapping[str, Any] | None = None,
+        grasp_filter: GraspFilterConfig | Mapping[str, Any] | None = None,
     ) -> None:
         e_net, e_ae = int(net.config.embedding_dim), int(autoencoder.config.embedding_dim)
         if e_net != e_ae:
@@ -498,6 +504,15 @@ class Predictor:
         self.centre_nms = float(centre_nms)
         self.gs_threshold = float(gs_threshold)
         self.refine = dataclass_from_config(DepthRefineConfig, refine, "refine")
+        self.grasp_filter = dataclass_from_config(GraspFilterConfig, grasp_filter, "grasp_filter")
+
+    @property
+    def post_processing(self) -> dict[str, dict[str, Any]]:
+        """The settings of the steps after decoding, as recorded beside predictions."""
+        return {
+            "refine": dataclasses.asdict(self.refine),
+            "grasp_filter": dataclasses.asdict(self.grasp_filter),
+        }
 
     @classmethod
     def from_checkpoint(
@@ -647,7 +662,7 @@ class Predictor:
         when given, receives the seconds of each stage: ``prepare`` (checks, resampling),
         ``network``, ``peaks`` (peak finding and reading the cells), ``decode`` (the stage-1
         decoder), ``transforms`` (camera-frame points and grasp poses, to numpy), ``refine``
-        (the depth refinement, when on).
+        (the depth refinement, when on), ``grasp_filter`` (when on).
         """
         lap = _stage_clock(timings)
         prepared = self.prepare(rgb, depth, K)
@@ -675,6 +690,9 @@ class Predictor:
             # the network's camera shares the original's centre and axes: same 3D frame
             objects = refine_objects(objects, prepared.depth, prepared.K, self.refine)
             lap("refine")
+        if objects and self.grasp_filter.mode != "none":
+            objects = filter_grasps(objects, prepared.depth, prepared.K, self.grasp_filter)
+            lap("grasp_filter")
         return sorted(objects, key=lambda o: -o.score)
 
 

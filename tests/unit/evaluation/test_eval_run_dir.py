@@ -39,9 +39,12 @@ def test_run_dir_predicts_the_runs_split_with_its_best_checkpoint(checkpoints, t
     best = run_dir / read_json(run_dir / "metrics.json")["best_checkpoint"]
     root = str(yaml.safe_load((run_dir / "config.yaml").read_text())["data"]["root"])
     by_hand = tmp_path / "by_hand"
+    # the post-processing eval's defaults configure, as scenegrasp predict's do
+    defaults = compose_config("eval", [f"out_dir={tmp_path}"], output_dir=tmp_path)
+    post = {k: OmegaConf.to_container(defaults[k]) for k in ("refine", "grasp_filter")}
     predict_split(OmegaConf.create({"root": root, "split": "test", "max_frames": 2,
                                     "out_dir": str(by_hand)}),
-                  Predictor.from_checkpoint(best, gs_threshold=0.0))  # fmt: skip
+                  Predictor.from_checkpoint(best, gs_threshold=0.0, **post))  # fmt: skip
     want = read_json(
         _eval(tmp_path / "b", f"predictions={by_hand / 'predictions.npz'}", f"root={root}")
         / "metrics.json"

@@ -69,6 +69,26 @@ def test_objects_are_the_ground_truth_with_stage1_shapes_and_grasps(checkpoints,
                                    atol=1e-6)  # fmt: skip
 
 
+def test_grasp_filter_keeps_the_grasps_whose_hand_clears_the_depth(checkpoints, scene_root,
+                                                                   embeddings):  # fmt: skip
+    from scenegrasp.inference.depth_refine import observed_points
+    from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points
+
+    stage1 = Stage1InScene.load(str(checkpoints["shape"]), embeddings)
+    frame = NocsRoot(str(scene_root), "test")[0]
+    cfg = GraspFilterConfig(mode="depth")
+    everything, filtered = stage1_frame(frame, stage1), stage1_frame(frame, stage1, 1, cfg)
+    scene = observed_points(frame.depth, frame.intrinsics, cfg.stride)
+    dropped = 0
+    for whole, kept in zip(everything.objects, filtered.objects, strict=True):
+        free = free_of_points(whole.grasps.poses, whole.grasps.widths, scene, cfg)
+        np.testing.assert_allclose(kept.grasps.poses, whole.grasps.poses[free])
+        np.testing.assert_allclose(kept.grasps.scores, whole.grasps.scores[free])
+        np.testing.assert_allclose(kept.points, whole.points)  # shapes are not touched
+        dropped += int((~free).sum())
+    assert dropped > 0  # decoded points on the table side reach into it
+
+
 def test_eval_scores_pose_100_and_grasps_between_0_and_1(tmp_path, checkpoints, scene_root,
                                                          embeddings):  # fmt: skip
     result = evaluate_split(_cfg(tmp_path, scene_root, f"stage1.checkpoint={checkpoints['shape']}",

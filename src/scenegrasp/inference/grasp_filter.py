@@ -1,0 +1,126 @@
+"""Grasps checked against the observed depth: drop those whose hand would hit what the camera sees.
+
+Stage 1 decodes each object's grasps in its own frame, free of the object itself (and, with the
+labeller's support plane, of the table under it), but it cannot know the neighbours: in the
+cluttered test scenes a third of the ground-truth positives of upright objects are blocked by a
+neighbour within 5 cm. The depth image shows those neighbours. Each grasp's Panda hand, opened
+to ``width + open_margin`` and swept back ``approach_backoff`` along ``-a`` (the labeller's
+geometry, :meth:`~scenegrasp.gripper.PandaGripper.collision_boxes`), is tested against the
+back-projected depth points: a grasp is dropped when an observed point lies inside one of its
+boxes shrunk by ``tolerance`` on every side (the points in each box's circumsphere come from a
+KD-tree, then an exact test in the box frame). ``tolerance`` absorbs depth noise and the table
+points right under a finger that clears the table by the labeller's 2 mm.
+
+Only what the camera sees is tested: a hand hitting an occluded part is not caught.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from scenegrasp.config import ConfigError
+from scenegrasp.gripper import PandaGripper
+from scenegrasp.inference.depth_refine import observed_points
+
+if TYPE_CHECKING:
+    from scenegrasp.inference.predictor import InferenceObject
+
+__all__ = ["FILTER_MODES", "GraspFilterConfig", "filter_grasps", "free_of_points"]
+
+FILTER_MODES = ("none", "depth")
+
+
+@dataclass(frozen=True)
+class GraspFilterConfig:
+    """Settings of :func:`free_of_points` (``grasp_filter.*``); lengths in metres.
+
+    Attributes:
+        mode: ``"none"`` or ``"depth"``.
+        open_margin: the hand opens to ``width + open_margin`` (the labeller's 2 cm).
+        approach_backoff: the straight approach path checked along ``-a`` (the labeller's 5 cm).
+        tolerance: how far inside a leaf an observed point may lie (depth noise).
+        stride: back-project every ``stride``-th depth pixel in u and v.
+    """
+
+    mode: str = "none"
+    open_margin: float = 0.02
+    approach_backoff: float = 0.05
+    tolerance: float = 0.002
+    stride: int = 2
+
+    def __post_init__(self) -> None:
+        if self.mode not in FILTER_MODES:
+            raise ConfigError(f"grasp_filter.mode must be one of {FILTER_MODES}, got {self.mode!r}")
+        for name in ("open_margin", "approach_backoff", "tolerance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+                raise ConfigError(f"grasp_filter.{name} must be a number >= 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if isinstance(self.stride, bool) or not isinstance(self.stride, int) or self.stride < 1:
+            raise ConfigError(f"grasp_filter.stride must be an int >= 1, got {self.stride!r}")
+
+
+def free_of_points(
+    poses: np.ndarray,
+    widths: np.ndarray,
+    points: np.ndarray | cKDTree,
+    cfg: GraspFilterConfig,
+    gripper: PandaGripper | None = None,
+) -> np.ndarray:
+    """(G,) bool: the hand of each (G, 4, 4) grasp pose at its (G,) width clears the (M, 3)
+    points (same frame; or a KD-tree of them, to share between calls) in the sense of the
+    module docstring."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+    tree = points if isinstance(points, cKDTree) else cKDTree(np.asarray(points, np.float64))
+    if len(poses) == 0 or tree.n == 0:
+        return np.ones(len(poses), dtype=bool)
+    grip = gripper if gripper is not None else PandaGripper()
+    tol = cfg.tolerance
+    boxes = grip.collision_boxes(
+        np.minimum(widths + cfg.open_margin, grip.max_width), backoff=cfg.approach_backoff
+    )
+    n, n_boxes = boxes.shape[:2]
+    rot = poses[:, None, :3, :3]  # box axes = the grasp frame's
+    centre = np.einsum("gbij,gbj->gbi", np.broadcast_to(rot, (n, n_boxes, 3, 3)), boxes[:, :, 0])
+    centre = (centre + poses[:, None, :3, 3]).reshape(-1, 3)
+    half = boxes[:, :, 1].reshape(-1, 3) - tol
+    near = tree.query_ball_point(centre, np.linalg.norm(half, axis=1).clip(min=0.0))
+    counts = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+    hit = np.zeros(n, dtype=bool)
+    if counts.sum():
+        box = np.repeat(np.arange(len(near)), counts)
+        idx = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if x])
+        grasp = box // n_boxes
+        local = np.einsum("kji,kj->ki", poses[grasp, :3, :3], tree.data[idx] - centre[box])
+        inside = np.all(np.abs(local) < half[box], axis=1)
+        hit[grasp[inside]] = True
+    return ~hit
+
+
+def filter_grasps(
+    objects: Sequence[InferenceObject], depth: np.ndarray, K: np.ndarray, cfg: GraspFilterConfig
+) -> list[InferenceObject]:
+    """The objects (camera frame of the (H, W) metre ``depth`` and (3, 3) ``K``) keeping only
+    the grasps whose hand clears the observed points."""
+    if cfg.mode == "none" or not objects:
+        return list(objects)
+    scene = cKDTree(observed_points(depth, np.asarray(K, np.float64), cfg.stride))
+    out = []
+    for obj in objects:
+        keep = free_of_points(obj.grasp_poses, obj.grasp_widths, scene, cfg)
+        out.append(
+            dataclasses.replace(
+                obj,
+                grasp_poses=obj.grasp_poses[keep],
+                grasp_widths=obj.grasp_widths[keep],
+                grasp_scores=obj.grasp_scores[keep],
+            )
+        )
+    return out
