@@ -24,14 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
 from scenegrasp.config import ConfigError
 from scenegrasp.evaluation.oracle import evaluated_instances
 from scenegrasp.evaluation.predictions import FramePrediction, Grasps, PredictedObject
 from scenegrasp.gripper import grasp_pose
-from scenegrasp.inference.depth_refine import observed_points
-from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points
+from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points, observed_cloud
 from scenegrasp.models.scene_net.decode import ShapeDecoder
 from scenegrasp.nocs.frame import NocsFrame
 
@@ -107,7 +105,7 @@ def stage1_frame(frame: NocsFrame, stage1: Stage1InScene, min_visible_pixels: in
         out = stage1.decoder.decode(embedding.float(), scale, category)
     scene = None
     if grasp_filter is not None and grasp_filter.mode != "none":
-        scene = cKDTree(observed_points(frame.depth, frame.intrinsics, grasp_filter.stride))
+        scene = observed_cloud(frame.depth, frame.intrinsics, grasp_filter)
     objects = []
     for k, gt in enumerate(gts):
         R, t, s = np.asarray(gt.rotation, np.float64), np.asarray(gt.translation), scales[k]

@@ -9,7 +9,9 @@ geometry, :meth:`~scenegrasp.gripper.PandaGripper.collision_boxes`), is tested a
 back-projected depth points: a grasp is dropped when an observed point lies inside one of its
 boxes shrunk by ``tolerance`` on every side (the points in each box's circumsphere come from a
 KD-tree, then an exact test in the box frame). ``tolerance`` absorbs depth noise and the table
-points right under a finger that clears the table by the labeller's 2 mm.
+points right under a finger that clears the table by the labeller's 2 mm. The observed points
+are thinned to one per ``voxel`` cube first: a surface crossing a 2 cm finger still leaves
+points inside it, and the test's cost follows the number of points within each box's reach.
 
 Only what the camera sees is tested: a hand hitting an occluded part is not caught.
 """
@@ -46,6 +48,7 @@ class GraspFilterConfig:
         approach_backoff: the straight approach path checked along ``-a`` (the labeller's 5 cm).
         tolerance: how far inside a leaf an observed point may lie (depth noise).
         stride: back-project every ``stride``-th depth pixel in u and v.
+        voxel: keep one observed point per cube of this size (0: all).
     """
 
     mode: str = "none"
@@ -53,11 +56,12 @@ class GraspFilterConfig:
     approach_backoff: float = 0.05
     tolerance: float = 0.002
     stride: int = 2
+    voxel: float = 0.004
 
     def __post_init__(self) -> None:
         if self.mode not in FILTER_MODES:
             raise ConfigError(f"grasp_filter.mode must be one of {FILTER_MODES}, got {self.mode!r}")
-        for name in ("open_margin", "approach_backoff", "tolerance"):
+        for name in ("open_margin", "approach_backoff", "tolerance", "voxel"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
                 raise ConfigError(f"grasp_filter.{name} must be a number >= 0, got {value!r}")
@@ -104,6 +108,17 @@ def free_of_points(
     return ~hit
 
 
+def observed_cloud(depth: np.ndarray, K: np.ndarray, cfg: GraspFilterConfig) -> cKDTree:
+    """A KD-tree of the (H, W) metre depth's points through (3, 3) ``K``, thinned to one per
+    ``cfg.voxel`` cube."""
+    points = observed_points(depth, np.asarray(K, np.float64), cfg.stride)
+    if cfg.voxel > 0 and len(points):
+        _, first = np.unique(np.floor(points / cfg.voxel).astype(np.int64), axis=0,
+                             return_index=True)  # fmt: skip
+        points = points[np.sort(first)]
+    return cKDTree(points)
+
+
 def filter_grasps(
     objects: Sequence[InferenceObject], depth: np.ndarray, K: np.ndarray, cfg: GraspFilterConfig
 ) -> list[InferenceObject]:
@@ -111,7 +126,7 @@ def filter_grasps(
     the grasps whose hand clears the observed points."""
     if cfg.mode == "none" or not objects:
         return list(objects)
-    scene = cKDTree(observed_points(depth, np.asarray(K, np.float64), cfg.stride))
+    scene = observed_cloud(depth, K, cfg)
     out = []
     for obj in objects:
         keep = free_of_points(obj.grasp_poses, obj.grasp_widths, scene, cfg)

@@ -71,14 +71,13 @@ def test_objects_are_the_ground_truth_with_stage1_shapes_and_grasps(checkpoints,
 
 def test_grasp_filter_keeps_the_grasps_whose_hand_clears_the_depth(checkpoints, scene_root,
                                                                    embeddings):  # fmt: skip
-    from scenegrasp.inference.depth_refine import observed_points
-    from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points
+    from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points, observed_cloud
 
     stage1 = Stage1InScene.load(str(checkpoints["shape"]), embeddings)
     frame = NocsRoot(str(scene_root), "test")[0]
     cfg = GraspFilterConfig(mode="depth")
     everything, filtered = stage1_frame(frame, stage1), stage1_frame(frame, stage1, 1, cfg)
-    scene = observed_points(frame.depth, frame.intrinsics, cfg.stride)
+    scene = observed_cloud(frame.depth, frame.intrinsics, cfg)
     dropped = 0
     for whole, kept in zip(everything.objects, filtered.objects, strict=True):
         free = free_of_points(whole.grasps.poses, whole.grasps.widths, scene, cfg)

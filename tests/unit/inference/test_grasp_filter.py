@@ -98,3 +98,18 @@ def test_bad_settings_are_named():
         GraspFilterConfig(tolerance=-0.001)
     with pytest.raises(ConfigError, match=r"grasp_filter\.stride"):
         GraspFilterConfig(stride=0)
+
+
+def test_observed_cloud_keeps_one_point_per_voxel():
+    from scenegrasp.inference.depth_refine import observed_points
+    from scenegrasp.inference.grasp_filter import observed_cloud
+
+    K = np.array([[500.0, 0, 40], [0, 500.0, 30], [0, 0, 1]])
+    depth = np.full((60, 80), 0.5)  # 1 mm between pixels at 50 cm
+    full = observed_points(depth, K, 1)
+    thinned = observed_cloud(depth, K, GraspFilterConfig(mode="depth", stride=1, voxel=0.004))
+    cells = np.unique(np.floor(full / 0.004).astype(int), axis=0)
+    assert thinned.n == len(cells) < len(full) / 10
+    # every observed point has a kept one in its voxel: within a voxel diagonal
+    assert thinned.query(full)[0].max() < 0.004 * np.sqrt(3)
+    assert observed_cloud(depth, K, GraspFilterConfig(stride=1, voxel=0.0)).n == len(full)
