@@ -9,13 +9,13 @@ scale_figure:
   scales: null
   n_grasps: 5
 paths:
-  root_dir: .
-  data_dir: data
-  log_dir: outputs
-  output_dir: outputs/stage1_cpu
+  root_dir: /work/main
+  data_dir: /work/main/data
+  log_dir: /work/main/outputs
+  output_dir: /work/main/outputs/train_shapegrasp/runs/stage1_cpu_20261225_070012
 data:
   _target_: scenegrasp.data.shape_grasp.ShapeGraspDataModule
-  root: data/generated/objects/default
+  root: /work/main/data/generated/objects/default
   batch_size: 16
   num_workers: 0
   n_points: 1024
@@ -70,6 +70,7 @@ loss:
   lambda_gs: 1.0
   lambda_width: 1.0
   lambda_6dof: 10.0
+  lambda_baseline: 1.0
   theta_chamfer: 0.0028
   gate: true
   nn_radius: 0.1
@@ -87,15 +88,17 @@ loss:
   check_inputs: true
 trainer:
   _target_: lightning.pytorch.Trainer
-  default_root_dir: outputs/stage1_cpu
+  default_root_dir: /work/main/outputs/train_shapegrasp/runs/stage1_cpu_20261225_070012
   accelerator: cpu
   devices: 1
   max_epochs: 30
+  max_steps: -1
   min_epochs: 1
   precision: 32-true
   gradient_clip_val: null
   log_every_n_steps: 10
   check_val_every_n_epoch: 1
+  val_check_interval: null
   num_sanity_val_steps: 2
   deterministic: false
   benchmark: false
@@ -104,7 +107,7 @@ trainer:
 logger:
   csv:
     _target_: scenegrasp.training.loggers.ResumableCSVLogger
-    save_dir: outputs/stage1_cpu
+    save_dir: /work/main/outputs/train_shapegrasp/runs/stage1_cpu_20261225_070012
     name: csv
     version: ''
     prefix: ''
@@ -112,7 +115,7 @@ logger:
 callbacks:
   model_checkpoint:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
-    dirpath: outputs/stage1_cpu/checkpoints
+    dirpath: /work/main/outputs/train_shapegrasp/runs/stage1_cpu_20261225_070012/checkpoints
     filename: epoch{epoch:03d}-step{step:06d}
     monitor: val/chamfer
     mode: min
