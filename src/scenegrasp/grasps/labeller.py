@@ -30,8 +30,8 @@ For every sampled surface point ``p`` with outward normal ``n``:
 
 ``support_plane`` (default on) adds the table the object stands on, the half-space below its
 lowest point along ``up``, to the collision world of step 5. Scenes stand objects on their base,
-so without it a third of the labelled approaches come from under the object and hit the table
-there; and the top-down tie-break makes the approach a smooth field over the surface (the
+and without it only half of the labelled positives of the upright test-scene objects stayed
+free there (70 % with it; the rest are blocked by neighbours); and the top-down tie-break makes the approach a smooth field over the surface (the
 centroid rule flips at the centroid's height), which a decoder can learn.
 
 Steps 1-2 and the distance field are scale-invariant and done once per object in canonical units

@@ -1,8 +1,9 @@
 """Scene-level ground-truth grasps: each object's dense labels, posed, free of the table and its neighbours.
 
 An object's grasp labels (:class:`~scenegrasp.grasps.labels.GraspLabels`, at the scale it was
-placed at) are collision-free with the object itself: the labeller chose each positive point's
-approach as the centre of its longest run of free approach angles. In a scene that grasp may
+placed at) are collision-free with the object itself and, with the labeller's support plane, with
+a table under its base: the labeller chose each positive point's approach as the centre of its
+longest run of free approach angles. In a scene that grasp may
 hit the table or another object, so every positive grasp is tested again, with the labeller's
 own gripper geometry, opening margin, approach path and clearance (read from the label file's
 metadata), against
