@@ -21,8 +21,9 @@ the paper's), ``tables.md``, ``pose_map.png`` and ``success_coverage.png``.
 ``run_dir=<stage-2 run folder>`` re-evaluates a finished run from its saved ``config.yaml``
 and a checkpoint (``checkpoint=best``, ``last`` or a path): that checkpoint predicts
 ``<the run's data.root>/<split>`` (with the depth refinement of ``refine.*`` and the grasp
-filter of ``grasp_filter.*``, as ``scenegrasp predict`` does) into ``<out_dir>/predictions/predictions.npz`` (every grasp
-kept with its score, as the coverage sweep needs), which is then scored as above; ``root`` and
+filter of ``grasp_filter.*``, as ``scenegrasp predict`` does) into
+``<out_dir>/predictions/predictions.npz`` (every grasp kept with its score, as the coverage
+sweep needs), which is then scored as above; ``root`` and
 ``predictions`` are taken from the run, ``split`` from this config. A stage-1 run has no scenes
 to predict: ``scenegrasp retest run_dir=<it>`` re-tests it (and a stage-2 run's losses).
 

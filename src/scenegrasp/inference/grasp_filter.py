@@ -46,7 +46,7 @@ class GraspFilterConfig:
         mode: ``"none"`` or ``"depth"``.
         open_margin: the hand opens to ``width + open_margin`` (the labeller's 2 cm).
         approach_backoff: the straight approach path checked along ``-a`` (the labeller's 5 cm).
-        tolerance: how far inside a leaf an observed point may lie (depth noise).
+        tolerance: how far inside a box an observed point may lie (depth noise).
         stride: back-project every ``stride``-th depth pixel in u and v.
         voxel: keep one observed point per cube of this size (0: all).
     """
@@ -82,8 +82,10 @@ def free_of_points(
     module docstring."""
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+    if len(poses) == 0:
+        return np.ones(0, dtype=bool)
     tree = points if isinstance(points, cKDTree) else cKDTree(np.asarray(points, np.float64))
-    if len(poses) == 0 or tree.n == 0:
+    if tree.n == 0:
         return np.ones(len(poses), dtype=bool)
     grip = gripper if gripper is not None else PandaGripper()
     tol = cfg.tolerance
