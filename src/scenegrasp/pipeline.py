@@ -18,9 +18,11 @@ Every step is the ``scenegrasp`` command a user would type, run as a child proce
 keeps its own run folder and log, and a crash in one names it); the commands are logged and
 kept in ``pipeline.json``. A step whose output is there is skipped, so a killed pipeline
 continues with the same command (``fresh=true`` reruns everything; the generators resume
-on their own). Step overrides: ``extra.<step>=[key=value, ...]``. The test split is predicted
-with ``gs_threshold=0``: every decoded grasp is kept with its score, so that the evaluation's
-success-coverage sweep sees the whole score range (the predictor's default keeps gs > 0.5).
+on their own). Step overrides: ``extra.<step>=[key=value, ...]``. The test split and the frame
+are predicted with ``gs_threshold=0``: every decoded grasp is kept with its score, so that the
+evaluation's success-coverage sweep sees the whole score range, and the frame's pictures show
+each object's best grasps coloured by their score (the predictor's default keeps gs > 0.5, which
+a short stage 1, calibrated to its low positive rate, rarely reaches).
 """
 
 from __future__ import annotations
@@ -128,7 +130,8 @@ def plan_steps(cfg: DictConfig) -> list[Step]:
             f"method_name='ours ({cfg.stage2_experiment})'", f"out_dir={out / 'eval'}"]),
         step("frame", out / "frame" / "predictions.json", lambda: [
             "predict", f"scene_checkpoint={_best(stage2)}",
-            f"frame={_first_test_frame(scenes_root, split)}", f"out_dir={out / 'frame'}"]),
+            f"frame={_first_test_frame(scenes_root, split)}", "gs_threshold=0.0",
+            f"out_dir={out / 'frame'}"]),
     ]  # fmt: skip
     if cfg.export_onnx:
         steps.append(step("onnx", out / "onnx" / "export.json", lambda: [
@@ -210,7 +213,8 @@ def _summary(cfg: DictConfig, record: dict[str, Any]) -> str:
     if tables.is_file():
         lines += ["", tables.read_text().strip()]
     lines += ["", "Pictures: `eval/pose_map.png`, `eval/success_coverage.png`, "
-              "`frame/overlay.png`, `frame/scene.glb`.", ""]  # fmt: skip
+              "`frame/overlay.png`, `frame/scene.glb` (each object's five best grasps, red at "
+              "predicted success 0 through green at 1).", ""]  # fmt: skip
     return "\n".join(lines)
 
 

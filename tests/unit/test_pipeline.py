@@ -110,6 +110,9 @@ def test_the_whole_pipeline_on_tiny_data(tiny_object_set, tmp_path):
         assert (out / path).is_file(), path
     overlay = cv2.imread(str(out / "frame" / "overlay.png"))
     assert overlay is not None and overlay.shape[:2] == (128, 160)
+    # the frame keeps every grasp with its score, so each object shows its best ones
+    frame = json.loads((out / "frame" / "predictions.json").read_text())
+    assert all(o["n_grasps"] > 0 for o in frame["objects"])
     assert "IoU50" in (out / "summary.md").read_text()
     # a second run skips every finished step
     again = run_pipeline(cfg)

@@ -3,11 +3,12 @@
 * :func:`draw_overlay`: each object's projected 3D box (``scale * size``, R, t), its axes
   (x red, y green, z blue, half the box), a ``class score`` label, and its top grasps as
   gripper outlines (:func:`~scenegrasp.vis.render.gripper_skeleton` placed by each grasp pose,
-  projected with K); segments behind the camera are skipped. :func:`write_png` writes it.
+  projected with K) coloured by their predicted success (red 0 through green 1, so a
+  low-confidence best grasp reads as such); segments behind the camera are skipped. :func:`write_png` writes it.
 * :func:`build_scene` / :func:`write_glb`: a ``trimesh.Scene`` of the observed point cloud
   (back-projected depth, subsampled, its RGB colours), each object's decoded points coloured by
-  grasp success (:func:`~scenegrasp.vis.render.grasp_success_colors`: green above the threshold,
-  red below) and its top grasps as gripper skeletons (``Path3D`` line segments, which trimesh
+  their predicted grasp success (:func:`~scenegrasp.vis.render.grasp_score_colors`: red 0
+  through green 1) and its top grasps as gripper skeletons (``Path3D`` line segments, which trimesh
   exports to GLB as line primitives). All in the camera frame (x right, y down, z forward).
 """
 
@@ -25,7 +26,7 @@ from scenegrasp.geometry.camera import backproject
 from scenegrasp.gripper import transform_points
 from scenegrasp.inference.predictor import InferenceObject, check_intrinsics
 from scenegrasp.utils.io import atomic_path, write_bytes_atomic
-from scenegrasp.vis.render import grasp_success_colors, gripper_skeleton
+from scenegrasp.vis.render import grasp_score_colors, gripper_skeleton
 
 __all__ = ["box_corners", "build_scene", "draw_overlay", "project", "write_glb", "write_png"]
 
@@ -34,7 +35,6 @@ CLASS_COLORS: dict[int, tuple[int, int, int]] = {
     1: (230, 159, 0), 2: (86, 180, 233), 3: (0, 158, 115), 4: (240, 228, 66),
     5: (0, 114, 178), 6: (204, 121, 167),
 }  # fmt: skip
-GRIPPER_COLOR = (255, 60, 255)
 AXIS_COLORS = ((255, 0, 0), (0, 200, 0), (0, 0, 255))
 #: The 12 edges of a box, as index pairs into :func:`box_corners`.
 BOX_EDGES = (
@@ -102,7 +102,11 @@ def draw_overlay(
         if g > 0:
             seg = gripper_skeleton(obj.grasp_widths[:g].astype(np.float64))  # (g, 4, 2, 3)
             pts = transform_points(obj.grasp_poses[:g].astype(np.float64), seg.reshape(g, 8, 3))
-            _segments(out, Kc, pts.reshape(-1, 2, 3), GRIPPER_COLOR, 1)
+            rgb = np.round(255 * grasp_score_colors(obj.grasp_scores[:g])).astype(int)
+            # worst first, so the best grasp is drawn on top
+            for k in reversed(range(g)):
+                r, gr, b = (int(c) for c in rgb[k])
+                _segments(out, Kc, pts[k].reshape(-1, 2, 3), (r, gr, b), 1)
         uv, z = project(Kc, corners)
         front = z > 1e-6
         if front.any() and np.isfinite(uv[front]).all():
@@ -140,7 +144,6 @@ def build_scene(
     objects: Sequence[InferenceObject],
     *,
     top_grasps: int = 5,
-    gs_threshold: float = 0.5,
     max_points: int = 20000,
 ) -> trimesh.Scene:
     """The 3D scene (module docstring): (H, W, 3) uint8 RGB, (H, W) depth in metres, (3, 3) K."""
@@ -151,7 +154,7 @@ def build_scene(
         scene.add_geometry(cloud, geom_name="observed")
     for i, obj in enumerate(objects):
         if len(obj.points):
-            rgb01 = grasp_success_colors(obj.point_grasp_success > gs_threshold)
+            rgb01 = grasp_score_colors(obj.point_grasp_success)
             colors = np.concatenate(
                 [np.round(rgb01 * 255).astype(np.uint8), np.full((len(rgb01), 1), 255, np.uint8)],
                 axis=1,

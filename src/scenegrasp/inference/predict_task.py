@@ -244,7 +244,6 @@ def run_predict(cfg: DictConfig) -> dict[str, Any]:
     files = ["predictions.json", "predictions.npz", "overlay.png"]
     if cfg.get("glb", True):
         scene = build_scene(rgb, depth, K, objects, top_grasps=top,
-                            gs_threshold=predictor.gs_threshold,
                             max_points=int(cfg.get("glb_max_points", 20000)))  # fmt: skip
         write_glb(out_dir / "scene.glb", scene)
         files.append("scene.glb")

@@ -361,6 +361,12 @@ def draw_grippers(
     return out
 
 
+def grasp_score_colors(score: np.ndarray) -> np.ndarray:
+    """(N,) predicted success in [0, 1] -> (N, 3) float colours, red at 0 through green at 1."""
+    t = np.clip(np.nan_to_num(np.asarray(score, dtype=np.float64)), 0.0, 1.0)[:, None]
+    return (1.0 - t) * np.asarray(GRASP_FAIL_COLOR) + t * np.asarray(GRASP_SUCCESS_COLOR)
+
+
 def grasp_success_colors(success: np.ndarray) -> np.ndarray:
     """(N,) bool -> (N, 3) float colours: green where a grasp succeeds, red elsewhere."""
     s = np.asarray(success, dtype=bool)

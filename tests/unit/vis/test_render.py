@@ -343,3 +343,15 @@ def test_write_object_grid_from_root_errors(tmp_path):
         write_object_grid_from_root(tmp_path / "empty", tmp_path / "g.png")
     with pytest.raises(ValueError, match="no objects"):
         load_grid_items(tmp_path / "empty", split="val")
+
+
+def test_grasp_score_colors_run_from_fail_to_success_colour():
+    from scenegrasp.vis.render import GRASP_FAIL_COLOR, GRASP_SUCCESS_COLOR, grasp_score_colors
+
+    c = grasp_score_colors(np.array([0.0, 0.5, 1.0, -3.0, 7.0, np.nan]))
+    np.testing.assert_allclose(c[0], GRASP_FAIL_COLOR)
+    np.testing.assert_allclose(c[2], GRASP_SUCCESS_COLOR)
+    np.testing.assert_allclose(c[1], 0.5 * (np.array(GRASP_FAIL_COLOR) + GRASP_SUCCESS_COLOR))
+    np.testing.assert_allclose(c[3], GRASP_FAIL_COLOR)  # clipped
+    np.testing.assert_allclose(c[4], GRASP_SUCCESS_COLOR)
+    np.testing.assert_allclose(c[5], GRASP_FAIL_COLOR)  # NaN reads as no confidence
