@@ -59,6 +59,7 @@ from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
+from scenegrasp.utils.fields import require_bool, require_numbers
 
 _PREFERENCES = ("top_down", "centroid")
 
@@ -87,17 +88,12 @@ class LabellerConfig:
     approach_preference: str = "top_down"  # tie-break of step 6: "top_down" or "centroid"
 
     def __post_init__(self) -> None:
-        if self.n_points <= 0:
-            raise ValueError(f"labeller.n_points must be positive, got {self.n_points}")
-        if self.n_approaches < 1:
-            raise ValueError(f"labeller.n_approaches must be >= 1, got {self.n_approaches}")
-        if self.friction < 0:
-            raise ValueError(f"labeller.friction must be >= 0, got {self.friction}")
-        for name in ("open_margin", "max_width_margin", "approach_backoff", "clearance"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"labeller.{name} must be >= 0, got {getattr(self, name)}")
-        if self.collision_tolerance <= 0:
-            raise ValueError("labeller.collision_tolerance must be positive")
+        require_numbers(self, "labeller", ("n_points", "n_approaches"), integer=True, minimum=1)
+        lengths = ("friction", "open_margin", "max_width_margin", "approach_backoff", "clearance",
+                   "angular_acceleration")  # fmt: skip
+        require_numbers(self, "labeller", lengths, minimum=0)
+        require_numbers(self, "labeller", ("collision_tolerance",), above=0)
+        require_bool(self, "labeller", ("support_plane",))
         # Hydra hands lists over; keep the dataclass hashable and comparable
         object.__setattr__(self, "mass_range", tuple(float(v) for v in self.mass_range))
         object.__setattr__(self, "up", tuple(float(v) for v in self.up))
@@ -106,12 +102,6 @@ class LabellerConfig:
             raise ValueError(f"labeller.mass_range must be 0 < min <= max, got {self.mass_range}")
         if len(self.up) != 3 or np.linalg.norm(self.up) < 1e-9:
             raise ValueError(f"labeller.up must be a non-zero 3-vector, got {self.up}")
-        if self.angular_acceleration < 0:
-            raise ValueError("labeller.angular_acceleration must be >= 0")
-        if not isinstance(self.support_plane, bool):
-            raise ValueError(
-                f"labeller.support_plane must be true or false, got {self.support_plane!r}"
-            )
         if self.approach_preference not in _PREFERENCES:
             raise ValueError(
                 f"labeller.approach_preference must be one of {_PREFERENCES}, "

@@ -39,6 +39,7 @@ from trimesh.registration import procrustes
 from scenegrasp.config import ConfigError
 from scenegrasp.evaluation.pose import rotation_error_deg
 from scenegrasp.geometry.camera import backproject
+from scenegrasp.utils.fields import require_choice, require_numbers
 
 if TYPE_CHECKING:
     from scenegrasp.inference.predictor import InferenceObject
@@ -77,20 +78,10 @@ class DepthRefineConfig:
     stride: int = 2
 
     def __post_init__(self) -> None:
-        for name, kind in (("iterations", int), ("min_points", int), ("stride", int),
-                           ("max_distance", float), ("min_distance", float),
-                           ("max_translation", float), ("max_rotation_deg", float)):  # fmt: skip
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or (kind is int and int(value) != value)
-            ):
-                raise ConfigError(f"refine.{name} must be {'an int' if kind is int else 'a number'}"
-                                  f", got {value!r}")  # fmt: skip
-            object.__setattr__(self, name, kind(value))
-        if self.mode not in REFINE_MODES:
-            raise ConfigError(f"refine.mode must be one of {REFINE_MODES}, got {self.mode!r}")
+        require_numbers(self, "refine", ("iterations", "min_points", "stride"), integer=True)
+        lengths = ("max_distance", "min_distance", "max_translation", "max_rotation_deg")
+        require_numbers(self, "refine", lengths)
+        require_choice(self, "refine", "mode", REFINE_MODES)
         if self.iterations < 1 or self.min_points < 3 or self.stride < 1:
             raise ConfigError(
                 "refine.iterations >= 1, refine.min_points >= 3 and refine.stride >= 1 are "

@@ -26,9 +26,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from scenegrasp.config import ConfigError
 from scenegrasp.gripper import PandaGripper
 from scenegrasp.inference.depth_refine import observed_points
+from scenegrasp.utils.fields import require_choice, require_numbers
 
 if TYPE_CHECKING:
     from scenegrasp.inference.predictor import InferenceObject
@@ -59,15 +59,10 @@ class GraspFilterConfig:
     voxel: float = 0.004
 
     def __post_init__(self) -> None:
-        if self.mode not in FILTER_MODES:
-            raise ConfigError(f"grasp_filter.mode must be one of {FILTER_MODES}, got {self.mode!r}")
-        for name in ("open_margin", "approach_backoff", "tolerance", "voxel"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
-                raise ConfigError(f"grasp_filter.{name} must be a number >= 0, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if isinstance(self.stride, bool) or not isinstance(self.stride, int) or self.stride < 1:
-            raise ConfigError(f"grasp_filter.stride must be an int >= 1, got {self.stride!r}")
+        require_choice(self, "grasp_filter", "mode", FILTER_MODES)
+        lengths = ("open_margin", "approach_backoff", "tolerance", "voxel")
+        require_numbers(self, "grasp_filter", lengths, minimum=0)
+        require_numbers(self, "grasp_filter", ("stride",), integer=True, minimum=1)
 
 
 def free_of_points(

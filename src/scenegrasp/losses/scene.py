@@ -50,6 +50,7 @@ from scenegrasp.models.scene_net.pose_anchor import (
     check_pose_encoding,
 )
 from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
+from scenegrasp.utils.fields import require_choice, require_numbers
 
 __all__ = [
     "HEATMAP_LOSSES",
@@ -120,25 +121,21 @@ class SceneLossConfig:
     yaw_weight: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("heatmap_weight", "embedding_weight", "pose_weight", "segmentation_weight",
-                     "depth_weight", "depth_min", "nocs_weight", "cell_class_weight",
-                     "yaw_weight"):  # fmt: skip
-            value = float(getattr(self, name))
-            if not value >= 0:
-                raise ValueError(f"loss.{name} must be >= 0, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
-        if self.heatmap_loss not in HEATMAP_LOSSES:
-            raise ValueError(
-                f"loss.heatmap_loss must be one of {HEATMAP_LOSSES}, got {self.heatmap_loss!r}"
-            )
-        if self.segmentation_balance not in SEGMENTATION_BALANCES:
-            raise ValueError(
-                f"loss.segmentation_balance must be one of {SEGMENTATION_BALANCES}, "
-                f"got {self.segmentation_balance!r}"
-            )
-        if not float(self.depth_beta) > 0:
-            raise ValueError(f"loss.depth_beta must be > 0, got {self.depth_beta!r}")
-        object.__setattr__(self, "depth_beta", float(self.depth_beta))
+        weights = (
+            "heatmap_weight",
+            "embedding_weight",
+            "pose_weight",
+            "segmentation_weight",
+            "depth_weight",
+            "depth_min",
+            "nocs_weight",
+            "cell_class_weight",
+            "yaw_weight",
+        )
+        require_numbers(self, "loss", weights, minimum=0)
+        require_numbers(self, "loss", ("depth_beta",), above=0)
+        require_choice(self, "loss", "heatmap_loss", HEATMAP_LOSSES)
+        require_choice(self, "loss", "segmentation_balance", SEGMENTATION_BALANCES)
 
 
 def masked_l1(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:

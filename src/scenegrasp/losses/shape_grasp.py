@@ -69,6 +69,7 @@ from torch import Tensor, nn
 from scenegrasp.geometry.grasp_torch import grasp_keypoints, symmetric_control_points
 from scenegrasp.gripper import PandaGripper
 from scenegrasp.losses.chamfer import ChamferTerms, chamfer_terms, gather_points
+from scenegrasp.utils.fields import require_bool, require_choice, require_numbers
 
 if TYPE_CHECKING:
     from scenegrasp.models.shape_grasp_ae import ShapeGraspOutput
@@ -143,40 +144,16 @@ class ShapeGraspLossConfig:
     check_inputs: bool = True
 
     def __post_init__(self) -> None:
-        for name in (
-            "lambda_shape",
-            "lambda_grasp",
-            "lambda_gs",
-            "lambda_width",
-            "lambda_6dof",
-            "lambda_baseline",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0.0 <= value < float("inf")):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        for name in ("theta_chamfer", "nn_radius", "d0", "max_width"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0.0 < value < float("inf")):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("top_k", "n_width_bins"):
-            value = getattr(self, name)
-            if name == "top_k" and value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.pos_weight is not None and not (
-            isinstance(self.pos_weight, int | float) and 0.0 < self.pos_weight < float("inf")
-        ):
-            raise ValueError(
-                f"pos_weight must be null or a finite number > 0, got {self.pos_weight!r}"
-            )
-        for name in _BOOL_FIELDS:
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        if self.pairing not in _PAIRINGS:
-            raise ValueError(f"pairing must be one of {_PAIRINGS}, got {self.pairing!r}")
-        if self.gt_contact not in _GT_CONTACTS:
-            raise ValueError(f"gt_contact must be one of {_GT_CONTACTS}, got {self.gt_contact!r}")
+        lambdas = ("lambda_shape", "lambda_grasp", "lambda_gs", "lambda_width", "lambda_6dof",
+                   "lambda_baseline")  # fmt: skip
+        require_numbers(self, "", lambdas, minimum=0)
+        require_numbers(self, "", ("theta_chamfer", "nn_radius", "d0", "max_width"), above=0)
+        require_numbers(self, "", ("top_k",), integer=True, minimum=1, optional=True)
+        require_numbers(self, "", ("n_width_bins",), integer=True, minimum=1)
+        require_numbers(self, "", ("pos_weight",), above=0, optional=True)
+        require_bool(self, "", _BOOL_FIELDS)
+        require_choice(self, "", "pairing", _PAIRINGS)
+        require_choice(self, "", "gt_contact", _GT_CONTACTS)
         if self.width_bin_weights is not None:
             # Hydra hands lists over as ListConfig: store a plain tuple so the config stays hashable.
             weights = tuple(float(w) for w in self.width_bin_weights)
