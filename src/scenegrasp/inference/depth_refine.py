@@ -37,8 +37,8 @@ from scipy.spatial import cKDTree
 from trimesh.registration import procrustes
 
 from scenegrasp.config import ConfigError
-from scenegrasp.evaluation.pose import rotation_error_deg
 from scenegrasp.geometry.camera import backproject
+from scenegrasp.geometry.rotations import rotation_error_deg
 from scenegrasp.utils.fields import require_choice, require_numbers
 
 if TYPE_CHECKING:

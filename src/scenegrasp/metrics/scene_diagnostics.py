@@ -41,7 +41,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from scenegrasp.evaluation.pose import gt_symmetric, rotation_error_deg
+from scenegrasp.geometry.rotations import rotation_error_deg
 from scenegrasp.models.scene_net.decode import (
     CELL_STRIDE,
     Detections,
@@ -49,6 +49,7 @@ from scenegrasp.models.scene_net.decode import (
     pose_from_channels,
 )
 from scenegrasp.models.scene_net.pose_anchor import PoseAnchor
+from scenegrasp.objects.categories import instance_symmetric
 
 __all__ = ["POSE_DIAGNOSTIC_KEYS", "SceneDiagnostics"]
 
@@ -198,7 +199,7 @@ class SceneDiagnostics:
         if not self._gt:
             return {}
         gt = {k: np.concatenate([g[k] for g in self._gt]) for k in self._gt[0]}
-        symmetric = np.array([gt_symmetric(int(c), None if h < 0 else bool(h))
+        symmetric = np.array([instance_symmetric(int(c), None if h < 0 else bool(h))
                               for c, h in zip(gt["class_id"], gt["handle_visible"], strict=True)])  # fmt: skip
         cell = {k: np.concatenate([c[k] for c in self._cell]) for k in self._cell[0]}
         peak = {k: np.concatenate([c[k] for c in self._peak]) for k in self._peak[0]}

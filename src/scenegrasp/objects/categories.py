@@ -41,6 +41,14 @@ SYNSET_TO_CATEGORY: dict[str, Category] = {c.synset: c for c in CATEGORIES.value
 ID_TO_CATEGORY: dict[int, Category] = {c.nocs_id: c for c in ALL_CATEGORIES.values()}
 
 
+def instance_symmetric(class_id: int, handle_visible: bool | None) -> bool:
+    """The NOCS symmetry rule of an instance: bottle, bowl and can always; a mug only when its
+    handle is hidden (``handle_visible`` False; None counts as visible)."""
+    if class_id == CATEGORIES["mug"].nocs_id:
+        return handle_visible is False
+    return ID_TO_CATEGORY[class_id].symmetric
+
+
 def get_category(name: str) -> Category:
     """Look a category up by name (or NOCS synset), with an error that lists the valid names."""
     key = name.strip().lower()
