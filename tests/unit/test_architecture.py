@@ -57,10 +57,6 @@ KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
     ("objects.dataset_gen", "vis.object_grid"),
     ("objects.object_set", "grasps.labels"),
     ("objects.repair_bench", "grasps.labeller"),
-    ("scenes.layout", "vis.camera"),
-    ("scenes.noise", "vis.camera"),
-    ("scenes.render", "vis.camera"),
-    ("scenes.synthesize", "vis.camera"),
     ("training.retest", "cli"),
 })  # fmt: skip
 

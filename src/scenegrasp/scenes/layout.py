@@ -33,10 +33,10 @@ import numpy as np
 import trimesh
 
 from scenegrasp.config import ConfigError
+from scenegrasp.geometry.camera import Camera, Intrinsics, look_at_pose
 from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.objects.categories import CATEGORIES, DISTRACTOR, get_category
 from scenegrasp.objects.object_set import ObjectItem, ObjectSet
-from scenegrasp.vis.camera import Camera, Intrinsics, look_at_pose
 
 __all__ = [
     "CameraSamplingConfig",

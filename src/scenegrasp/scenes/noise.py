@@ -3,7 +3,7 @@
 Conventions: ``depth`` is the z-depth in metres (float32, ``H x W``), ``0`` = no reading; normals
 (optional) are camera-frame unit normals facing the camera, ``0`` where there is no surface, as
 :func:`scenegrasp.scenes.render.render_scene` returns them; pixel centres are integer coordinates
-(OpenCV camera axes, see :mod:`scenegrasp.vis.camera`).
+(OpenCV camera axes, see :mod:`scenegrasp.geometry.camera`).
 
 The model, applied in this order (every random draw comes from the caller's generator):
 
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from scenegrasp.vis.camera import Intrinsics
+from scenegrasp.geometry.camera import Intrinsics
 
 __all__ = ["DepthNoiseConfig", "apply_depth_noise"]
 

@@ -13,7 +13,7 @@ embree is driven through ``embreex`` directly (the package trimesh's ray module 
 returns the hit face, the ray parameter and the geometric normal of every pixel, and occlusion
 queries stop at the first blocker. ``trimesh.ray.has_embree`` decides whether it is available.
 
-Conventions (shared with :mod:`scenegrasp.nocs.frame` and :mod:`scenegrasp.vis.camera`):
+Conventions (shared with :mod:`scenegrasp.nocs.frame` and :mod:`scenegrasp.geometry.camera`):
 
 * camera frame: OpenCV axes, ``x`` right, ``y`` down, ``z`` forward; the camera sits at the origin;
 * pixel ``(u, v)`` is column ``u``, row ``v``; integer coordinates are pixel centres; the primary
@@ -45,9 +45,9 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from scenegrasp.geometry.camera import Intrinsics
 from scenegrasp.nocs.frame import BACKGROUND_ID
 from scenegrasp.objects.categories import ID_TO_CATEGORY
-from scenegrasp.vis.camera import Intrinsics
 
 __all__ = [
     "TEXTURES",

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from scenegrasp.config import dataclass_from_config
+from scenegrasp.geometry.camera import Intrinsics
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
 from scenegrasp.scenes.appearance import (
     AppearanceConfig,
@@ -41,7 +42,6 @@ from scenegrasp.scenes.layout import (
 )
 from scenegrasp.scenes.noise import DepthNoiseConfig, apply_depth_noise
 from scenegrasp.scenes.render import RenderBuffers, RenderObject, render_scene
-from scenegrasp.vis.camera import Intrinsics
 
 __all__ = ["SceneConfig", "SceneSynthesizer", "SynthFrame"]
 

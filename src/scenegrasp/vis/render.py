@@ -21,8 +21,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from scenegrasp.geometry.camera import Camera, Intrinsics, look_at_pose
 from scenegrasp.gripper import PandaGripper, transform_points
-from scenegrasp.vis.camera import Camera, Intrinsics, look_at_pose
 
 ColorLike = Sequence[float] | Sequence[int] | np.ndarray
 
@@ -77,7 +77,7 @@ def auto_camera(
 
     The sphere is centred on the bounding-box centre with radius the farthest vertex; the camera
     sits far enough that the sphere's silhouette cone (times ``margin``) fits the smaller image
-    side. Angles follow :func:`scenegrasp.vis.camera.orbit_camera` (y-up: azimuth 0 looks along
+    side. Angles follow :func:`scenegrasp.geometry.camera.orbit_camera` (y-up: azimuth 0 looks along
     ``-z``).
     """
     center, radius = _bounding_sphere(mesh)

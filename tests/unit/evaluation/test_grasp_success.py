@@ -408,6 +408,7 @@ def test_open_meshes_are_repaired_or_replaced_by_their_hull():
 @pytest.fixture(scope="module")
 def generated_frame(tiny_object_set):
     """A frame of our scene machinery (layout, camera, scene grasps), without rendering."""
+    from scenegrasp.geometry.camera import Intrinsics
     from scenegrasp.objects.object_set import ObjectSet
     from scenegrasp.scenes.grasps import SceneGraspLabeller
     from scenegrasp.scenes.layout import (
@@ -418,7 +419,6 @@ def generated_frame(tiny_object_set):
         sample_layout,
     )
     from scenegrasp.scenes.synthesize import table_plane
-    from scenegrasp.vis.camera import Intrinsics
 
     pool = ObjectPool(ObjectSet(tiny_object_set), "train")
     rng = np.random.default_rng(3)

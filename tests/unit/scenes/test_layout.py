@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from scenegrasp.config import ConfigError, dataclass_from_config
+from scenegrasp.geometry.camera import Intrinsics
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.object_set import ObjectSet
 from scenegrasp.scenes.grasps import SceneGraspConfig, SceneGraspLabeller, SceneGrasps
@@ -20,7 +21,6 @@ from scenegrasp.scenes.layout import (
     sample_camera,
     sample_layout,
 )
-from scenegrasp.vis.camera import Intrinsics
 
 K = Intrinsics(144.4, 144.4, 79.5, 59.5, 160, 120)
 CROWDED = LayoutConfig(n_objects=(4, 6), n_distractors=(0, 0), placement_extent=(0.35, 0.3),

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from scenegrasp.geometry.camera import Intrinsics
 from scenegrasp.scenes.noise import DepthNoiseConfig, apply_depth_noise
-from scenegrasp.vis.camera import Intrinsics
 
 H, W = 240, 320
 INTR = Intrinsics(fx=260.0, fy=260.0, cx=159.5, cy=119.5, width=W, height=H)

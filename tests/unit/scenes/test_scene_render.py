@@ -15,6 +15,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from scenegrasp.geometry.camera import Camera, Intrinsics
 from scenegrasp.objects.procedural import generate_object
 from scenegrasp.scenes import render as scene_render
 from scenegrasp.scenes.render import (
@@ -25,7 +26,6 @@ from scenegrasp.scenes.render import (
     render_scene,
     texture_weight,
 )
-from scenegrasp.vis.camera import Camera, Intrinsics
 
 INTR = Intrinsics(fx=130.0, fy=125.0, cx=80.0, cy=60.0, width=161, height=121)
 GREY = Appearance(color=(0.5, 0.5, 0.5))

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from scenegrasp.geometry.camera import Camera, Intrinsics, look_at_pose, orbit_camera
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import grasp_pose
 from scenegrasp.objects.canonical import canonicalize
-from scenegrasp.vis.camera import Camera, Intrinsics, look_at_pose, orbit_camera
 from scenegrasp.vis.object_grid import (
     GridItem,
     grid_image_size,
