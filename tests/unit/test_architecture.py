@@ -60,10 +60,8 @@ KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
     ("training.retest", "cli"),
 })  # fmt: skip
 
-#: Module import cycles allowed today (sorted tuples of module names).
-KNOWN_CYCLES: frozenset[tuple[str, ...]] = frozenset({
-    ("inference.onnx_backend", "inference.onnx_export"),
-})  # fmt: skip
+#: Module import cycles allowed (sorted tuples of module names): none.
+KNOWN_CYCLES: frozenset[tuple[str, ...]] = frozenset()
 
 
 def _module_name(path: Path) -> str:

@@ -21,44 +21,19 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from scenegrasp.config import ScenegraspError
-from scenegrasp.inference.onnx_export import (
+from scenegrasp.inference.onnx_format import (
     DECODER_OUTPUTS,
     EXPORT_FORMAT_VERSION,
     MANIFEST_FILE,
+    OnnxExportError,
     net_outputs,
+    open_session,
 )
 from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
 from scenegrasp.models.scene_net.network import SceneGraspNetConfig, check_scene_inputs
 from scenegrasp.models.scene_net.pose_anchor import PoseAnchor, decode_anchor
 
 __all__ = ["DecoderInfo", "OnnxSceneNet", "OnnxShapeDecoder", "open_session", "read_manifest"]
-
-
-class OnnxExportError(ScenegraspError, ValueError):
-    """An export folder that cannot be used (missing files, another format version)."""
-
-
-def open_session(path: str | os.PathLike[str], threads: int | None = None) -> Any:
-    """An onnxruntime CPU ``InferenceSession`` on ``path`` (``threads``: intra-op threads;
-    ``None``: onnxruntime's default, one per core)."""
-    try:
-        import onnxruntime as ort
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        raise OnnxExportError(
-            "onnxruntime is not installed: pip install -e '.[onnx]' (or onnxruntime)"
-        ) from exc
-    if not Path(path).is_file():
-        raise OnnxExportError(f"ONNX graph not found: {path}")
-    options = ort.SessionOptions()
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    if threads is not None:
-        options.intra_op_num_threads = int(threads)
-        options.inter_op_num_threads = 1
-    # onnxruntime's workers otherwise spin after each run, taking the cores from the torch
-    # stages that follow (peak finding, transforms): measured 2-3x slower stages
-    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
 def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:

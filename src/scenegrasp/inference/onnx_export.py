@@ -49,6 +49,16 @@ import torch
 from torch import Tensor, nn
 
 from scenegrasp.config import ScenegraspError
+from scenegrasp.inference.onnx_format import (
+    DECODER_FILE,
+    DECODER_OUTPUTS,
+    EXPORT_FORMAT_VERSION,
+    MANIFEST_FILE,
+    NET_OUTPUTS,
+    SCENE_NET_FILE,
+    net_outputs,
+    open_session,
+)
 from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt_norms
 from scenegrasp.utils.io import write_json_atomic
 
@@ -72,24 +82,6 @@ __all__ = [
     "net_outputs",
 ]
 
-SCENE_NET_FILE = "scene_net.onnx"
-DECODER_FILE = "shape_decoder.onnx"
-MANIFEST_FILE = "export.json"
-EXPORT_FORMAT_VERSION = 1
-NET_OUTPUTS = ("heatmap", "segmentation", "embedding", "pose")
-
-
-def net_outputs(config: Any) -> tuple[str, ...]:
-    """The exported outputs of a network with ``config``: :data:`NET_OUTPUTS`, ``nocs`` when it
-    has a NOCS head (the decoder fits rotations to it), ``cell_class`` when it has a cell
-    class head (the decoder reads classes there) and ``yaw`` when it has yaw bins."""
-    nocs = ("nocs",) if getattr(config, "nocs_head", False) else ()
-    cell_class = ("cell_class",) if getattr(config, "class_head", "") == "cell" else ()
-    yaw = ("yaw",) if getattr(config, "yaw_bins", 0) else ()
-    return (*NET_OUTPUTS, *nocs, *cell_class, *yaw)
-
-
-DECODER_OUTPUTS = ("points", "grasp_logit", "width_logits", "baseline", "approach")
 DEFAULT_OPSET = 17
 
 
@@ -230,8 +222,6 @@ def _scale_prior(net: SceneGraspNet) -> list[float] | None:
 
 def _verify(predictor: Predictor, directory: Path, sizes: Sequence[tuple[int, int]],
             counts: Sequence[int], atol: float) -> dict[str, Any]:  # fmt: skip
-    from scenegrasp.inference.onnx_backend import open_session
-
     checks: dict[str, Any] = {}
     generator = torch.Generator().manual_seed(0)
     net_session = open_session(directory / SCENE_NET_FILE)
