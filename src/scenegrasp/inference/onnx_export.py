@@ -54,7 +54,6 @@ from scenegrasp.inference.onnx_format import (
     DECODER_OUTPUTS,
     EXPORT_FORMAT_VERSION,
     MANIFEST_FILE,
-    NET_OUTPUTS,
     SCENE_NET_FILE,
     net_outputs,
     open_session,
@@ -67,19 +66,13 @@ if TYPE_CHECKING:
     from scenegrasp.models.scene_net.network import SceneGraspNet
     from scenegrasp.models.shape_grasp_ae import ShapeGraspAE
 
+# the folder's format (file names, output names) is in onnx_format
 __all__ = [
-    "DECODER_FILE",
-    "DECODER_OUTPUTS",
-    "EXPORT_FORMAT_VERSION",
-    "MANIFEST_FILE",
-    "NET_OUTPUTS",
-    "SCENE_NET_FILE",
     "ExportError",
     "export_decoder",
     "export_predictor",
     "export_scene_net",
     "max_differences",
-    "net_outputs",
 ]
 
 DEFAULT_OPSET = 17
