@@ -27,6 +27,7 @@ frame: null
 rgb: null
 depth: null
 intrinsics: null           # [fx, fy, cx, cy] or a 3x3 K; needed with rgb/depth
+depth_scale: null          # metres per stored depth unit (0.001: mm); null: uint16 mm, float m
 frame_id: null             # the id in predictions.npz; null: from the frame path / file name
 # ... or a whole split of a NOCS-layout root: one predictions.npz for `scenegrasp eval`
 root: null

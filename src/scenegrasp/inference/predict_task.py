@@ -5,7 +5,10 @@ Input: ``frame=<prefix>`` (a NOCS-layout frame: ``<prefix>_color.png``, ``<prefi
 K from ``<prefix>_label.json`` or ``intrinsics``), or ``rgb=<png>`` + ``depth=<png|npy>`` +
 ``intrinsics=[fx, fy, cx, cy]`` (or a 3x3 K). A depth PNG is millimetres (uint16 or NOCS bgr8,
 :func:`~scenegrasp.nocs.io.read_depth`); a ``.npy`` follows the predictor's unit rule (uint16
-mm, float m), read without unpickling (:func:`~scenegrasp.utils.safe_npz.read_npy`). An
+mm, float m), read without unpickling (:func:`~scenegrasp.utils.safe_npz.read_npy`).
+``depth_scale=<metres per stored unit>`` states the unit instead (``0.001`` for millimetres,
+``0.00025`` for a sensor storing quarter millimetres, ``1`` for metres): the file's numbers are
+multiplied by it, and the result must still look like metres. An
 unreadable colour or depth file is a one-line :class:`~scenegrasp.inference.predictor.
 InputError` naming it and the expected format.
 
@@ -94,8 +97,37 @@ def _read_rgb(path: Path) -> np.ndarray:
     return np.ascontiguousarray(img[..., ::-1])
 
 
-def _read_depth_file(path: Path) -> np.ndarray:
-    """(H, W) float32 metres of a depth ``.npy`` (uint16 mm / float m) or PNG (mm)."""
+def _read_scaled_depth(path: Path, depth_scale: float) -> np.ndarray:
+    """(H, W) float32 metres: the numbers of a single-channel depth ``.npy`` or PNG times
+    ``depth_scale`` (metres per stored unit), checked as float metres."""
+    if not (isinstance(depth_scale, int | float) and not isinstance(depth_scale, bool)
+            and 0 < depth_scale < float("inf")):  # fmt: skip
+        raise InputError(f"depth_scale must be a number > 0 (metres per unit), got {depth_scale!r}")
+    raw: np.ndarray | None
+    if path.suffix.lower() == ".npy":
+        raw = read_npy(path, expected=DEPTH_EXPECTED, error=lambda m: InputError(f"depth {m}"))
+    else:
+        raw = cv2.imdecode(np.fromfile(str(path), dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise InputError(f"depth {path} is not a readable image; {DEPTH_EXPECTED}")
+    raw = np.asarray(raw)
+    if raw.ndim != 2 or not (np.issubdtype(raw.dtype, np.integer)
+                             or np.issubdtype(raw.dtype, np.floating)):  # fmt: skip
+        raise InputError(
+            f"depth {path}: with depth_scale, expected one channel of numbers, got shape "
+            f"{raw.shape} {raw.dtype}"
+        )
+    try:
+        return prepare_depth((raw.astype(np.float64) * float(depth_scale)).astype(np.float32))
+    except InputError as exc:
+        raise InputError(f"depth {path} x depth_scale {depth_scale:g}: {exc}") from None
+
+
+def _read_depth_file(path: Path, depth_scale: float | None = None) -> np.ndarray:
+    """(H, W) float32 metres of a depth ``.npy`` (uint16 mm / float m) or PNG (mm), or of
+    either times ``depth_scale`` when it is given."""
+    if depth_scale is not None:
+        return _read_scaled_depth(path, depth_scale)
     if path.suffix.lower() == ".npy":
         arr = read_npy(path, expected=DEPTH_EXPECTED, error=lambda m: InputError(f"depth {m}"))
         if arr.size == 0:
@@ -115,6 +147,8 @@ def load_inputs(cfg: DictConfig) -> tuple[str, np.ndarray, np.ndarray, np.ndarra
     K_cfg = cfg.get("intrinsics")
     K_given = None if K_cfg is None else intrinsics_matrix(OmegaConf.to_object(K_cfg))
     if cfg.get("frame"):
+        if cfg.get("depth_scale") is not None:
+            raise InputError("depth_scale applies to depth=<file>; a frame= prefix is NOCS mm")
         prefix = Path(str(cfg.frame))
         for suffix in ("color.png", "depth.png"):
             _need_file(f"{prefix}_{suffix}", f"frame file {suffix}")
@@ -129,7 +163,7 @@ def load_inputs(cfg: DictConfig) -> tuple[str, np.ndarray, np.ndarray, np.ndarra
     if K_given is None:
         raise InputError("intrinsics=[fx, fy, cx, cy] is needed with rgb= and depth=")
     return str(cfg.get("frame_id") or rgb_path.stem), _read_rgb(rgb_path), \
-        _read_depth_file(depth_path), K_given  # fmt: skip
+        _read_depth_file(depth_path, cfg.get("depth_scale")), K_given  # fmt: skip
 
 
 def _floats(x: np.ndarray) -> list[Any]:

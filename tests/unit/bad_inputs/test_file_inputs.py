@@ -638,3 +638,46 @@ def test_good_depth_and_colour_files_still_load(arr, metres, tmp_path):
     assert depth.shape == (128, 160) and depth.dtype == np.float32
     expected = np.full((128, 160), metres) if metres is not None else arr
     assert np.allclose(depth, expected, atol=1e-6)
+
+
+def _scaled_inputs(rgb: Path, depth: Path, depth_scale: Any) -> Any:
+    cfg = _inputs(rgb, depth)
+    cfg.depth_scale = depth_scale
+    return cfg
+
+
+@pytest.mark.parametrize(
+    ("name", "arr", "scale"),
+    [
+        ("quarter-mm.png", np.full((128, 160), 2800, np.uint16), 0.00025),
+        ("mm-float.npy", np.full((128, 160), 700.0, np.float32), 0.001),
+        ("metres.npy", np.full((128, 160), 0.7, np.float64), 1),
+        ("cm-int32.npy", np.full((128, 160), 70, np.int32), 0.01),
+    ],
+)
+def test_depth_scale_states_the_unit(name, arr, scale, tmp_path):
+    path = tmp_path / name
+    if name.endswith(".png"):
+        cv2.imwrite(str(path), arr)
+    else:
+        np.save(path, arr)
+    _, _, depth, _ = load_inputs(_scaled_inputs(_rgb_ok(tmp_path), path, scale))
+    assert depth.dtype == np.float32 and np.allclose(depth, 0.7, atol=1e-6)
+
+
+def test_a_wrong_depth_scale_is_refused_in_one_line(tmp_path):
+    path = tmp_path / "mm.png"
+    cv2.imwrite(str(path), np.full((128, 160), 700, np.uint16))
+    with pytest.raises(InputError) as err:  # millimetres said to be metres
+        load_inputs(_scaled_inputs(_rgb_ok(tmp_path), path, 1.0))
+    assert_one_line_error(err.value, ["mm.png", "depth_scale 1", "looks like millimetres"])
+    for bad in (0, -0.001, "mm", True):
+        with pytest.raises(InputError, match="depth_scale must be a number > 0"):
+            load_inputs(_scaled_inputs(_rgb_ok(tmp_path), path, bad))
+    colour = tmp_path / "colour.png"
+    cv2.imwrite(str(colour), np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(InputError, match="expected one channel of numbers"):
+        load_inputs(_scaled_inputs(_rgb_ok(tmp_path), colour, 0.001))
+    frame = OmegaConf.create({"frame": str(tmp_path / "x"), "depth_scale": 0.001})
+    with pytest.raises(InputError, match="depth_scale applies to depth="):
+        load_inputs(frame)
