@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from scenegrasp.evaluation.predictions import FramePrediction, Grasps, PredictedObject
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
+from scenegrasp.predictions import FramePrediction, Grasps, PredictedObject
 from scenegrasp.scenes.grasps import SceneGrasps
 
 __all__ = ["OracleConfig", "evaluated_instances", "oracle_frame"]

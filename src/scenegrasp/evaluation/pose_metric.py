@@ -16,7 +16,7 @@ running count of the frames this metric has seen. Only ties depend on it.
 Every process must call ``update`` at least once (possibly with no frames) before ``compute``
 under DDP, so that its states have their shapes.
 
-:func:`evaluate_pose` scores a whole :class:`~scenegrasp.evaluation.predictions.PredictionSet`
+:func:`evaluate_pose` scores a whole :class:`~scenegrasp.predictions.PredictionSet`
 against GT frames (missing frames are counted, extra frames are an error); :func:`bench_pose_map`
 times it on synthetic scenes.
 """
@@ -43,7 +43,8 @@ from scenegrasp.evaluation.pose import (
     pred_pose_arrays,
     summarize_pose_map,
 )
-from scenegrasp.evaluation.predictions import (
+from scenegrasp.objects.categories import CATEGORIES
+from scenegrasp.predictions import (
     FramePrediction,
     PredictedObject,
     PredictionFormatError,
@@ -51,7 +52,6 @@ from scenegrasp.evaluation.predictions import (
     align_frames,
     validate_objects,
 )
-from scenegrasp.objects.categories import CATEGORIES
 
 __all__ = ["PoseMAP", "bench_pose_map", "evaluate_pose", "scalar_metrics", "synthetic_scenes"]
 
@@ -73,7 +73,7 @@ class PoseMAP(Metric):
     """NOCS IoU25/50/75 and 5/10 deg x 2/5/10 cm mAP, per class and mean, with AP curves.
 
     ``update(predictions, gt_frames, frame_indices=None)``: ``predictions[i]`` (a
-    :class:`~scenegrasp.evaluation.predictions.FramePrediction` or anything with ``objects``
+    :class:`~scenegrasp.predictions.FramePrediction` or anything with ``objects``
     carrying ``class_id, score, rotation, translation, scale, size``; ``None`` for a frame the
     method has no predictions for, counted in ``num_missing_frames``) and ``gt_frames[i]`` (a
     :class:`~scenegrasp.nocs.frame.NocsFrame`, or a :class:`~scenegrasp.evaluation.pose.GTFrame`
@@ -211,7 +211,7 @@ def evaluate_pose(
 
     Frames of the GT without predictions count as misses (``num_missing_frames``; the list in
     ``missing_frames``); predicted frames not in the GT raise
-    :class:`~scenegrasp.evaluation.predictions.PredictionFormatError`.
+    :class:`~scenegrasp.predictions.PredictionFormatError`.
     """
     ids = [str(g.frame_id) for g in gt_frames]
     aligned = align_frames(predictions, ids)

@@ -2,7 +2,7 @@
 
 Inputs: a dataset split (``root``, ``split``: ours, NOCS CAMERA or REAL through
 :class:`~scenegrasp.nocs.root.NocsRoot`) and ``predictions``: a prediction file
-(:mod:`scenegrasp.evaluation.predictions`), ``oracle`` (the ground truth, perturbed by
+(:mod:`scenegrasp.predictions`), ``oracle`` (the ground truth, perturbed by
 ``oracle.*``: :mod:`scenegrasp.evaluation.oracle`) or ``stage1`` (the ground truth with shape
 and grasps decoded by the stage-1 model ``stage1.checkpoint`` from each object's embedding:
 :mod:`scenegrasp.evaluation.stage1_in_scene`). Frames are read one at a time.
@@ -53,13 +53,13 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from scenegrasp.config import ConfigError, dataclass_from_config
 from scenegrasp.evaluation.oracle import OracleConfig, evaluated_instances, oracle_frame
 from scenegrasp.evaluation.pose import GTFrame, GTObject, PoseEvalConfig, gt_symmetric, iou_3d
-from scenegrasp.evaluation.predictions import FramePrediction, PredictionSet, load_predictions
 from scenegrasp.evaluation.shape import ChamferAccumulator, match_for_shape
 from scenegrasp.evaluation.stage1_in_scene import Stage1InScene, stage1_frame
 from scenegrasp.inference.grasp_filter import GraspFilterConfig
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import CATEGORY_NAMES
+from scenegrasp.predictions import FramePrediction, PredictionSet, load_predictions
 from scenegrasp.scenes.grasps import SceneGrasps
 from scenegrasp.utils.io import to_jsonable, write_json_atomic
 
@@ -234,7 +234,7 @@ def _table_mode(value: Any) -> Literal["auto", "frame", "fit", "none"]:
 
 
 def _no_grasps() -> Any:
-    from scenegrasp.evaluation.predictions import Grasps
+    from scenegrasp.predictions import Grasps
 
     return Grasps.empty()
 

@@ -27,11 +27,11 @@ import torch
 
 from scenegrasp.config import ConfigError
 from scenegrasp.evaluation.oracle import evaluated_instances
-from scenegrasp.evaluation.predictions import FramePrediction, Grasps, PredictedObject
 from scenegrasp.gripper import grasp_pose
 from scenegrasp.inference.grasp_filter import GraspFilterConfig, free_of_points, observed_cloud
 from scenegrasp.models.scene_net.decode import ShapeDecoder
 from scenegrasp.nocs.frame import NocsFrame
+from scenegrasp.predictions import FramePrediction, Grasps, PredictedObject
 
 __all__ = ["Stage1InScene", "stage1_frame"]
 

@@ -14,7 +14,7 @@ InputError` naming it and the expected format.
 
 Output, in ``out_dir`` (default the run folder): ``predictions.json`` (readable: per object
 class, score, R, t, scale, size, points, top grasps), ``predictions.npz`` (one-frame
-:class:`~scenegrasp.evaluation.predictions.PredictionSet`, for ``scenegrasp eval``),
+:class:`~scenegrasp.predictions.PredictionSet`, for ``scenegrasp eval``),
 ``overlay.png`` and ``scene.glb`` (:mod:`scenegrasp.inference.overlay`).
 
 With ``root=<NOCS-layout root> split=<split>`` every frame of the split is predicted instead,
@@ -34,7 +34,6 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import dataclass_from_config
-from scenegrasp.evaluation.predictions import PredictionSet
 from scenegrasp.inference.depth_refine import DepthRefineConfig
 from scenegrasp.inference.grasp_filter import GraspFilterConfig
 from scenegrasp.inference.overlay import build_scene, draw_overlay, write_glb, write_png
@@ -47,6 +46,7 @@ from scenegrasp.inference.predictor import (
     to_frame_prediction,
 )
 from scenegrasp.nocs.io import NocsFormatError, read_depth, read_frame
+from scenegrasp.predictions import PredictionSet
 from scenegrasp.utils.io import write_json_atomic
 from scenegrasp.utils.safe_npz import read_npy
 

@@ -59,12 +59,6 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from scenegrasp.config import ScenegraspError, dataclass_from_config
-from scenegrasp.evaluation.predictions import (
-    FramePrediction,
-    Grasps,
-    PredictedObject,
-    validate_objects,
-)
 from scenegrasp.inference.depth_refine import DepthRefineConfig, refine_objects
 from scenegrasp.inference.grasp_filter import GraspFilterConfig, filter_grasps
 from scenegrasp.models.scene_module import load_scene_net
@@ -83,6 +77,12 @@ from scenegrasp.models.shape_grasp_module import (
 from scenegrasp.nocs.io import METRES_SUSPECT_MM, intrinsics_problem
 from scenegrasp.nocs.virtual_camera import virtual_to_original, warp_to_virtual
 from scenegrasp.objects.categories import ID_TO_CATEGORY
+from scenegrasp.predictions import (
+    FramePrediction,
+    Grasps,
+    PredictedObject,
+    validate_objects,
+)
 
 __all__ = [
     "FLOAT_DEPTH_MM_SUSPECT",
@@ -337,7 +337,7 @@ class InferenceObject:
         rotation: (3, 3) canonical -> camera, det +1; ``translation`` (3,);
             ``p_cam = t + R (scale p_canonical)``; ``scale``: bbox diagonal (m).
         size: (3,) canonical box extents of the decoded shape (unit-diagonal units; the metric
-            box is ``scale * size``), as :class:`~scenegrasp.evaluation.predictions.
+            box is ``scale * size``), as :class:`~scenegrasp.predictions.
             PredictedObject`.
         points: (N, 3) float32 decoded surface points, camera frame; ``points_canonical`` the
             same in the canonical frame; ``point_grasp_success`` (N,) their grasp success.

@@ -47,7 +47,6 @@ import scenegrasp
 from scenegrasp.config import dataclass_from_config
 from scenegrasp.evaluation.pose import GTFrame, GTObject
 from scenegrasp.evaluation.pose_metric import PoseMAP, scalar_metrics
-from scenegrasp.evaluation.predictions import FramePrediction, PredictedObject
 from scenegrasp.losses.scene import SceneLossConfig, scene_loss
 from scenegrasp.metrics.scene_diagnostics import SceneDiagnostics
 from scenegrasp.models.scene_net.decode import Detections, decode_batch
@@ -63,6 +62,7 @@ from scenegrasp.models.shape_grasp_module import (
     _scalar,
     build_optimizers,
 )
+from scenegrasp.predictions import FramePrediction, PredictedObject
 from scenegrasp.utils.checkpoint_io import (
     SCENE_KIND,
     CheckpointError,

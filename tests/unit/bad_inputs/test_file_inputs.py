@@ -31,7 +31,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from scenegrasp.evaluation.predictions import (
+from scenegrasp.inference.predict_task import load_inputs
+from scenegrasp.inference.predictor import InputError, Predictor
+from scenegrasp.models.scene_module import load_scene_net
+from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
+from scenegrasp.predictions import (
     FramePrediction,
     Grasps,
     PredictedObject,
@@ -39,10 +43,6 @@ from scenegrasp.evaluation.predictions import (
     PredictionSet,
     load_predictions,
 )
-from scenegrasp.inference.predict_task import load_inputs
-from scenegrasp.inference.predictor import InputError, Predictor
-from scenegrasp.models.scene_module import load_scene_net
-from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
 from scenegrasp.utils.checkpoint_io import CheckpointError
 
 from .conftest import assert_cli_refused, assert_one_line_error

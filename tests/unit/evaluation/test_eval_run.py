@@ -9,13 +9,13 @@ from omegaconf import open_dict
 
 from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.evaluation.oracle import OracleConfig, oracle_frame
-from scenegrasp.evaluation.predictions import (
+from scenegrasp.evaluation.run import _mesh_lookup, evaluate_split, run_eval
+from scenegrasp.nocs.root import NocsRoot
+from scenegrasp.predictions import (
     PredictionFormatError,
     PredictionSet,
     load_predictions,
 )
-from scenegrasp.evaluation.run import _mesh_lookup, evaluate_split, run_eval
-from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.scenes.grasps import SceneGrasps
 from scenegrasp.utils.io import read_json
 

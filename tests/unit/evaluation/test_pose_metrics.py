@@ -22,13 +22,13 @@ from scenegrasp.evaluation.pose import (
     translation_error_cm,
 )
 from scenegrasp.evaluation.pose_metric import PoseMAP, evaluate_pose, scalar_metrics
-from scenegrasp.evaluation.predictions import (
+from scenegrasp.objects.categories import CATEGORIES
+from scenegrasp.predictions import (
     FramePrediction,
     PredictedObject,
     PredictionFormatError,
     PredictionSet,
 )
-from scenegrasp.objects.categories import CATEGORIES
 
 CAMERA = CATEGORIES["camera"].nocs_id
 BOTTLE = CATEGORIES["bottle"].nocs_id

@@ -18,7 +18,6 @@ import torch
 
 from scenegrasp import cli
 from scenegrasp.config import compose_config
-from scenegrasp.evaluation.predictions import PredictionSet
 from scenegrasp.inference.overlay import build_scene, draw_overlay
 from scenegrasp.inference.predict_task import run_predict
 from scenegrasp.inference.predictor import (
@@ -29,6 +28,7 @@ from scenegrasp.inference.predictor import (
     training_camera_from_checkpoint,
 )
 from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
+from scenegrasp.predictions import PredictionSet
 
 LOW = {"heatmap_threshold": 0.0, "min_distance": 4, "max_peaks": 6, "gs_threshold": 0.0}
 

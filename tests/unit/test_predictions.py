@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from scenegrasp.config import ScenegraspError
-from scenegrasp.evaluation.predictions import (
+from scenegrasp.predictions import (
     FORMAT_VERSION,
     KIND,
     FramePrediction,
