@@ -48,8 +48,6 @@ KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
     ("losses.yaw_bins", "models.scene_net.yaw_bins"),
     ("metrics.scene_diagnostics", "models.scene_net.decode"),
     ("metrics.scene_diagnostics", "models.scene_net.pose_anchor"),
-    ("models.scene_module", "evaluation.pose"),
-    ("models.scene_module", "evaluation.pose_metric"),
     ("objects.dataset_gen", "grasps.labeller"),
     ("objects.dataset_gen", "grasps.labels"),
     ("objects.dataset_gen", "vis.object_grid"),

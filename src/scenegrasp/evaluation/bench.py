@@ -19,8 +19,8 @@ from scenegrasp.utils.bench import BenchRecord, machine_settings
 
 def run_bench_eval(cfg: DictConfig) -> list[BenchRecord]:
     from scenegrasp.evaluation.grasp_success import bench_grasp_check
-    from scenegrasp.evaluation.pose import PoseEvalConfig
-    from scenegrasp.evaluation.pose_metric import evaluate_pose, synthetic_scenes
+    from scenegrasp.metrics.pose_map import PoseEvalConfig
+    from scenegrasp.metrics.pose_metric import evaluate_pose, synthetic_scenes
 
     n_frames, n_objects = int(cfg.n_frames), int(cfg.n_objects)
     gts, preds = synthetic_scenes(n_frames, n_objects, int(cfg.seed))

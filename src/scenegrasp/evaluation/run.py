@@ -52,10 +52,10 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from scenegrasp.config import ConfigError, dataclass_from_config
 from scenegrasp.evaluation.oracle import OracleConfig, evaluated_instances, oracle_frame
-from scenegrasp.evaluation.pose import GTFrame, GTObject, PoseEvalConfig, gt_symmetric, iou_3d
 from scenegrasp.evaluation.shape import ChamferAccumulator, match_for_shape
 from scenegrasp.evaluation.stage1_in_scene import Stage1InScene, stage1_frame
 from scenegrasp.inference.grasp_filter import GraspFilterConfig
+from scenegrasp.metrics.pose_map import GTFrame, GTObject, PoseEvalConfig, gt_symmetric, iou_3d
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import CATEGORY_NAMES
@@ -133,7 +133,7 @@ def _stage1(cfg: DictConfig) -> Stage1InScene:
 def evaluate_split(cfg: DictConfig) -> dict[str, Any]:
     """All metrics of ``cfg`` (see the module docstring); writes nothing."""
     from scenegrasp.evaluation.grasp_success import GraspSuccessCoverage, SceneGeometry
-    from scenegrasp.evaluation.pose_metric import evaluate_pose, scalar_metrics
+    from scenegrasp.metrics.pose_metric import evaluate_pose, scalar_metrics
 
     root = NocsRoot(str(cfg.root), str(cfg.split), flavour=str(cfg.flavour),
                     obj_models=cfg.get("obj_models"), max_frames=cfg.get("max_frames"))  # fmt: skip

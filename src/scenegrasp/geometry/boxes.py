@@ -29,7 +29,7 @@ Boxes
     that "union" is not positive). The number is not a box overlap, but it is the one those
     papers' tables report.
 
-Symmetric objects (the NOCS protocol, :mod:`scenegrasp.evaluation.pose`): the IoU of a symmetric
+Symmetric objects (the NOCS protocol, :mod:`scenegrasp.metrics.pose_map`): the IoU of a symmetric
 pair is the best over rotations of the prediction about its own y axis (``R @ Ry(theta)``);
 the exact mode samples ``theta`` on ``[0, 180)`` every ``symmetric_step_deg`` and refines around
 the best sample by ``refine_levels`` halvings; the legacy mode takes NOCS's 20 samples.

@@ -6,7 +6,7 @@
 * ``training_step``: :func:`~scenegrasp.losses.scene.scene_loss`, logged per step as
   ``train/loss``, ``train/loss_heatmap``, ..., ``train/pose_rotation`` (unweighted parts);
 * ``validation_step`` / ``test_step``: the same terms as ``<split>/<term>`` (epoch means) and,
-  with ``val_pose_map``, the NOCS pose mAP (:class:`~scenegrasp.evaluation.pose_metric.
+  with ``val_pose_map``, the NOCS pose mAP (:class:`~scenegrasp.metrics.pose_metric.
   PoseMAP`) of the detections of :func:`~scenegrasp.models.scene_net.decode.decode_batch`
   against the batch's ``gt_*`` instance table, logged at the epoch's end as
   ``<split>/iou50``, ``<split>/10deg10cm``, ... No shape is decoded: a detection's box is a
@@ -45,9 +45,9 @@ from torch.optim.lr_scheduler import LRScheduler
 
 import scenegrasp
 from scenegrasp.config import dataclass_from_config
-from scenegrasp.evaluation.pose import GTFrame, GTObject
-from scenegrasp.evaluation.pose_metric import PoseMAP, scalar_metrics
 from scenegrasp.losses.scene import SceneLossConfig, scene_loss
+from scenegrasp.metrics.pose_map import GTFrame, GTObject
+from scenegrasp.metrics.pose_metric import PoseMAP, scalar_metrics
 from scenegrasp.metrics.scene_diagnostics import SceneDiagnostics
 from scenegrasp.models.scene_net.decode import Detections, decode_batch
 from scenegrasp.models.scene_net.network import (

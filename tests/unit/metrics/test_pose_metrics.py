@@ -10,7 +10,7 @@ import socket
 import numpy as np
 import pytest
 
-from scenegrasp.evaluation.pose import (
+from scenegrasp.metrics.pose_map import (
     METRIC_KEYS,
     GTFrame,
     GTObject,
@@ -21,7 +21,7 @@ from scenegrasp.evaluation.pose import (
     rotation_error_deg,
     translation_error_cm,
 )
-from scenegrasp.evaluation.pose_metric import PoseMAP, evaluate_pose, scalar_metrics
+from scenegrasp.metrics.pose_metric import PoseMAP, evaluate_pose, scalar_metrics
 from scenegrasp.objects.categories import CATEGORIES
 from scenegrasp.predictions import (
     FramePrediction,
