@@ -17,7 +17,7 @@ defaults:
 
 task_name: eval
 
-predictions: oracle        # a prediction .npz (scenegrasp.evaluation.predictions), "oracle" or "stage1"
+predictions: oracle        # a prediction .npz (scenegrasp.predictions), "oracle" or "stage1"
 run_dir: null              # a stage-2 run folder instead: its checkpoint predicts <its data.root>/<split> first
 checkpoint: best           # with run_dir: best (metrics.json) | last | a path relative to the run
 method_name: null          # the name in the tables (default: the file's meta "method")
@@ -38,7 +38,7 @@ out_dir: null              # null: the run folder
 # cannot append to a run); online it continues the run.
 track_run: null
 
-pose:                      # scenegrasp.evaluation.pose.PoseEvalConfig
+pose:                      # scenegrasp.metrics.pose_map.PoseEvalConfig
   legacy_iou: false        # true: the public NOCS/DeformNet IoU (to compare with published numbers)
   symmetric_step_deg: 5.0
   use_matches_for_pose: true

@@ -26,7 +26,7 @@ experiments/results/scene_net_cost.json):
   with scene_net=fast (baseline, rotation_6d), ~40 min with scene_net=paper (capped at 60 min),
   the fine-tune 2 epochs ~5 min, two re-tests ~1 min each: ~70 min.
 
-Sizes (``--size``): ``cpu`` above; ``small`` (experiments/ablations_small.sh, the README's
+Sizes (``--size``): ``cpu`` above; ``small`` (experiments/ablations_small.sh, experiments/README.md's
 table) trains stage 1 with the pipeline's network (N = 512) on the default object set for 3
 epochs of its 225 steps (~8 min a run; at most 250 steps an epoch on a larger set) and stage 2
 on the pipeline's demo scenes for 6 epochs; ``tiny`` (``--tiny``) uses experiment=stage1_tiny /

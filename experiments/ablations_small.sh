@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The ablation table of the README ("Sweeps"), `--size small` of experiments/ablations.py.
+# The ablation table of experiments/README.md, `--size small` of experiments/ablations.py.
 # Stage 1 on the default object set with the pipeline's network (N = 512, 675 steps a run,
 # ~7 min each on 2 cores): the baseline, the two design choices the paper argues for (no scale
 # input, no Chamfer gate) over three seeds, the two gate thresholds over two, the other ablations

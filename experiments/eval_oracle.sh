@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The evaluation engine on the perturbed ground truth of 50 generated test frames: the numbers
-# of README "Evaluation" (results in experiments/results/eval_oracle/<level>/).
+# of experiments/README.md ("Evaluation engine: the oracle") (results in experiments/results/eval_oracle/<level>/).
 #   bash experiments/eval_oracle.sh      # needs data/generated/objects/default
 set -euo pipefail
 root=data/generated/scenes/eval_test

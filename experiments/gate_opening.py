@@ -1,4 +1,4 @@
-"""When the Chamfer gate opened in each stage-1 run of an ablation sweep (README "Sweeps").
+"""When the Chamfer gate opened in each stage-1 run of an ablation sweep (experiments/README.md, ablations).
 
     python experiments/gate_opening.py outputs/ablations/small/stage1 [--json out.json]
 

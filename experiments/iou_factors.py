@@ -18,10 +18,10 @@ from collections import defaultdict
 import numpy as np
 
 from scenegrasp.evaluation.oracle import evaluated_instances
-from scenegrasp.evaluation.pose import gt_symmetric, iou_3d_batch
-from scenegrasp.evaluation.predictions import load_predictions
+from scenegrasp.metrics.pose_map import gt_symmetric, iou_3d_batch
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import ID_TO_CATEGORY
+from scenegrasp.predictions import load_predictions
 
 MAX_CENTRE_M = 0.10
 VARIANTS = ("as predicted", "GT translation", "GT rotation", "GT scale", "GT size", "GT box shape")

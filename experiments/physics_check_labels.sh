@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's physics table: generate the physics_check object set (12 instances per category,
+# The physics table of experiments/README.md: generate the physics_check object set (12 instances per category,
 # 4 scales each; resumes if it exists), then run the pybullet check on 50 labelled positives and
 # 50 negatives per category, drawn uniformly from all its labelled points.
 set -euo pipefail

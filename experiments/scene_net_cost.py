@@ -1,4 +1,4 @@
-"""GFLOP and eager CPU latency of the scene-network presets (README "Stage 2").
+"""GFLOP and eager CPU latency of the scene-network presets (docs/stage2.md).
 
     python experiments/scene_net_cost.py [--repeats 5] [--json experiments/results/scene_net_cost.json]
 

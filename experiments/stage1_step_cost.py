@@ -1,4 +1,4 @@
-"""Cost of one stage-1 training step per item for decoded/input N = 2048 and 1024 (README "Stage 1").
+"""Cost of one stage-1 training step per item for decoded/input N = 2048 and 1024 (docs/stage1.md).
 
     python experiments/stage1_step_cost.py [--root data/generated/objects/default] [--batch 16]
 

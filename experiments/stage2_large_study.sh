@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# More scenes and yaw bins, the two levers the stage2_cpu curves point at (README, stage 2):
+# More scenes and yaw bins, the two levers the stage2_cpu curves point at (experiments/README.md, stage 2):
 # a scene set with 500 training scenes (scenes=large, 2,500 frames) instead of 200, the same
 # val and test splits (scenes are seeded per split and index, so they are the default set's
 # frames), and stage2_cpu runs on it two at a time, one thread each, the same 1,500 steps (4.8
@@ -12,7 +12,7 @@
 # Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh).
 # The scene generation is not counted in a recipe's budget.
 #   bash experiments/stage2_large_study.sh <stage-1 checkpoint>
-# The README's runs took theirs from stage1_cpu capped at 25 min (4 epochs):
+# The runs of experiments/README.md took theirs from stage1_cpu capped at 25 min (4 epochs):
 #   scenegrasp train shapegrasp experiment=stage1_cpu trainer.max_time=00:00:25:00
 # About 35 min a pair of runs on 2 CPU cores, after the scenes (12.5 min on 1 core).
 set -euo pipefail

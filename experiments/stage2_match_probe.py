@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from scenegrasp.evaluation.pose import gt_symmetric, iou_3d
+from scenegrasp.metrics.pose_map import gt_symmetric, iou_3d
 from scenegrasp.nocs.root import NocsRoot
 
 

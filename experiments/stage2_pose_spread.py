@@ -2,7 +2,7 @@
 
 A pose head that has not learned predicts nearly the same scale and depth everywhere: this
 prints the detection and ground-truth counts and the 5th / 50th / 95th percentiles of the
-scale (bbox diagonal, m) and the depth (t_z, m) of both, as JSON (the figures of README
+scale (bbox diagonal, m) and the depth (t_z, m) of both, as JSON (the figures of experiments/README.md
 "Stage 2"):
 
     python experiments/stage2_pose_spread.py outputs/train_scenegrasp/stage2_cpu/predict_test/predictions.npz \

@@ -13,7 +13,7 @@ common=(experiment=pipeline_stage2 data.root=data/generated/scenes/demo
         data.embeddings_path=$pipe/embeddings.npz model.shape_checkpoint=$stage1 test=false
         trainer.max_time=null trainer.max_epochs=14 model.decode.centre_nms=0
         data.max_frames=180)   # the first 60 training scenes (the study predates scenes=demo at 150)
-# Each variant changes one thing from the one before it (README, stage 2, has the table).
+# Each variant changes one thing from the one before it (experiments/README.md has the table).
 declare -A variants=(
   [a_absolute]="scene_net.config.pose_encoding=absolute loss.pose_weight=0.1 model.decode.threshold=0.5"
   [b_anchored]="scene_net.config.scale_encoding=apparent loss.pose_weight=0.1 model.decode.threshold=0.5"

@@ -3,7 +3,7 @@
 # 450 training frames at 320x256), at most 11 min of fitting on 2 CPU cores; validation with
 # pose mAP and the pose diagnostics. The budget is what `scenegrasp pipeline` can spend within
 # its 30 min (install included); its learning curves (stage2/csv/metrics.csv) show that more
-# steps and more scenes still help (README, stage 2).
+# steps and more scenes still help (experiments/README.md, stage 2).
 data:
   root: ${paths.data_dir}/generated/scenes/demo
   embeddings_path: ${data.root}/embeddings.npz

@@ -41,7 +41,7 @@ model:
   scheduler_interval: step
 
 loss:
-  top_k: null                # BCE over all points (top-k miscalibrates: README, stage 1)
+  top_k: null                # BCE over all points (top-k miscalibrates: docs/stage1.md)
 
 trainer:
   accelerator: cpu

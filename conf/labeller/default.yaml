@@ -9,6 +9,8 @@ approach_backoff: 0.05      # length of the straight approach path checked along
 clearance: 0.002            # clearance required between the open hand and obstacles
 collision_tolerance: 0.001  # leaf radius of the adaptive box collision test
 sdf_resolution: 96          # distance-field cells along the longest side
+sdf_cells_per_wall: 0.0     # > 0: at least this many cells across thin walls (0: off)
+sdf_resolution_max: 256     # the cap of that raise, cells along the longest side
 ray_offset: 1.0e-05         # ray origin offset inside the surface, x bbox diagonal
 # static load test: the pads must hold the object's weight (REFERENCE 7 extended; see labeller.py)
 grasp_force: 40.0           # N, squeeze force of each finger

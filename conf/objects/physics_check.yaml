@@ -1,4 +1,4 @@
-# The object set behind the README's physics table: 12 instances per category, 4 scales each,
+# The object set behind the physics table of experiments/README.md: 12 instances per category, 4 scales each,
 # train split only (experiments/physics_check_labels.sh).
 defaults:
   - default

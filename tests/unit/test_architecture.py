@@ -67,27 +67,58 @@ def _module_name(path: Path) -> str:
     return ".".join(parts) or "scenegrasp"
 
 
-def _runtime_imports(path: Path) -> set[str]:
-    """The ``scenegrasp`` modules a file imports at run time, without the package prefix."""
-    tree = ast.parse(path.read_text())
-    type_only: set[int] = set()
+def _is_module(name: str) -> bool:
+    """``name`` (without the ``scenegrasp.`` prefix) is a module or package of the source."""
+    base = PACKAGE.joinpath(*name.split("."))
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
+
+
+def _type_only(tree: ast.AST) -> set[int]:
+    """ids of the nodes in the body of an ``if TYPE_CHECKING:`` (not its ``else``)."""
+    skipped: set[int] = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            type_only.update(id(n) for n in ast.walk(node))
+        if isinstance(node, ast.If) and ast.unparse(node.test) in (
+            "TYPE_CHECKING",
+            "typing.TYPE_CHECKING",
+        ):
+            for statement in node.body:
+                skipped.update(id(n) for n in ast.walk(statement))
+    return skipped
+
+
+def _runtime_imports(path: Path, module: str | None = None) -> set[str]:
+    """The ``scenegrasp`` modules a file imports at run time, without the package prefix.
+
+    ``module`` is the file's own dotted name (for relative imports). ``from a import b`` counts
+    as importing ``a.b`` when ``b`` is a module, else ``a``."""
+    module = _module_name(path) if module is None else module
+    tree = ast.parse(path.read_text())
+    type_only = _type_only(tree)
+    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
     found: set[str] = set()
     for node in ast.walk(tree):
         if id(node) in type_only:
             continue
-        names = []
-        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names = [node.module]
-        elif isinstance(node, ast.Import):
-            names = [alias.name for alias in node.names]
-        for name in names:
-            if name == "scenegrasp":
-                found.add("scenegrasp")
-            elif name.startswith("scenegrasp."):
-                found.add(name.removeprefix("scenegrasp."))
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name == "scenegrasp" or alias.name.startswith("scenegrasp."):
+                    found.add(alias.name.removeprefix("scenegrasp").lstrip(".") or "scenegrasp")
+            continue
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        if node.level:
+            parent = package[: len(package) - (node.level - 1)] if node.level > 1 else package
+            base = ".".join([*parent, *([node.module] if node.module else [])])
+        elif node.module == "scenegrasp" or (node.module or "").startswith("scenegrasp."):
+            base = node.module.removeprefix("scenegrasp").lstrip(".")  # type: ignore[union-attr]
+        else:
+            continue
+        for alias in node.names:
+            sub = f"{base}.{alias.name}" if base else alias.name
+            if alias.name != "*" and _is_module(sub):
+                found.add(sub)
+            else:
+                found.add(base or "scenegrasp")
     return found
 
 
@@ -163,9 +194,33 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
         "from typing import TYPE_CHECKING\n"
         "import scenegrasp.models.decoders\n"
         "if TYPE_CHECKING:\n    from scenegrasp.evaluation import pose\n"
-        "def f():\n    from scenegrasp.inference import predictor\n"
+        "else:\n    from scenegrasp import pipeline\n"
+        "def f():\n    from scenegrasp.inference import predictor, InferenceObject\n"
+        "from . import sdf\nfrom ..utils.io import atomic_path\n"
     )
-    assert _runtime_imports(source) == {"models.decoders", "inference"}
+    found = _runtime_imports(source, module="geometry.m")
+    assert found == {"models.decoders", "pipeline", "inference.predictor", "inference",
+                     "geometry.sdf", "utils.io"}  # fmt: skip
     assert _rank("inference.predictor") > _rank("models.decoders") > _rank("objects")
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _cycles(graph) == {("a", "b", "c")}
+
+
+#: Old module -> where it moved; the old path must keep every name of the new one.
+MOVED = {
+    "scenegrasp.evaluation.pose": "scenegrasp.metrics.pose_map",
+    "scenegrasp.evaluation.pose_metric": "scenegrasp.metrics.pose_metric",
+    "scenegrasp.evaluation.predictions": "scenegrasp.predictions",
+    "scenegrasp.vis.camera": "scenegrasp.geometry.camera",
+}
+
+
+def test_moved_modules_still_export_every_name():
+    import importlib
+
+    for old_name, new_name in MOVED.items():
+        old, new = importlib.import_module(old_name), importlib.import_module(new_name)
+        names = [n for n in vars(new) if not n.startswith("__")]
+        missing = [n for n in names if getattr(old, n, None) is not getattr(new, n)]
+        assert not missing, f"{old_name} lost {missing} of {new_name}"
+        assert set(old.__all__) == set(new.__all__)

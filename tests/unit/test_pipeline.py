@@ -40,8 +40,14 @@ def test_plan_orders_the_steps_and_wires_outputs(tmp_path):
     out = tmp_path / "out"
     _fake_training(out / "stage1")
     _fake_training(out / "stage2")
-    by_name = {s.name: s.make() for s in steps if s.name != "frame"}
+    scenes = Path(str(cfg.scenes_root))
+    (scenes / "test" / "00000").mkdir(parents=True)
+    (scenes / "test" / "00000" / "0000_color.png").write_bytes(b"")
+    by_name = {s.name: s.make() for s in steps}
     assert f"checkpoint={out / 'stage1' / 'checkpoints' / 'best.ckpt'}" in by_name["embed"]
+    # the frame keeps every grasp with its score, so its pictures show each object's best ones
+    assert "gs_threshold=0.0" in by_name["frame"]
+    assert f"frame={scenes / 'test' / '00000' / '0000'}" in by_name["frame"]
     stage2 = by_name["stage2"]
     assert stage2[:3] == ["train", "scenegrasp", "experiment=pipeline_stage2"]
     assert stage2[-1] == "trainer.max_epochs=3"

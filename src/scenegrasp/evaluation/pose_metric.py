@@ -1,4 +1,11 @@
-"""Moved to :mod:`scenegrasp.metrics.pose_metric`; its names stay importable here."""
+"""Moved to :mod:`scenegrasp.metrics.pose_metric`; every name of it, private ones included, stays importable here."""
 
+from typing import Any
+
+import scenegrasp.metrics.pose_metric as _moved
 from scenegrasp.metrics.pose_metric import *  # noqa: F403
 from scenegrasp.metrics.pose_metric import __all__ as __all__
+
+
+def __getattr__(name: str) -> Any:
+    return getattr(_moved, name)

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+__all__ = ["Camera", "Intrinsics", "backproject", "look_at_pose", "orbit_camera"]
+
 
 def _as_size(image_size: int | tuple[int, int]) -> tuple[int, int]:
     """``int`` or ``(width, height)`` -> ``(width, height)``, validated."""

@@ -54,12 +54,13 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from scenegrasp.config import ConfigError
 from scenegrasp.geometry.sdf import SDFGrid
 from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
 from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
-from scenegrasp.utils.fields import require_bool, require_numbers
+from scenegrasp.utils.fields import require_bool, require_choice, require_numbers
 
 _PREFERENCES = ("top_down", "centroid")
 
@@ -77,6 +78,10 @@ class LabellerConfig:
     clearance: float = 0.002  # clearance required between the open hand and obstacles
     collision_tolerance: float = 0.001  # leaf radius of the adaptive box test
     sdf_resolution: int = 96  # distance-field cells along the longest side
+    # > 0: at least this many cells across the object's thin walls (the 5th percentile of its
+    # antipodal widths), up to sdf_resolution_max along the longest side; 0: off
+    sdf_cells_per_wall: float = 0.0
+    sdf_resolution_max: int = 256
     ray_offset: float = 1e-5  # ray origin offset inside the surface, x bbox diagonal
     grasp_force: float = 40.0  # N, squeeze force of each finger (static load test)
     object_density: float = 500.0  # kg/m^3 of the closed volume (household objects, mostly hollow)
@@ -92,24 +97,21 @@ class LabellerConfig:
         lengths = ("friction", "open_margin", "max_width_margin", "approach_backoff", "clearance",
                    "angular_acceleration")  # fmt: skip
         require_numbers(self, "labeller", lengths, minimum=0)
-        require_numbers(self, "labeller", ("collision_tolerance",), above=0)
+        positive = ("collision_tolerance", "grasp_force", "object_density", "moment_safety_factor")
+        require_numbers(self, "labeller", positive, above=0)
+        require_numbers(self, "labeller", ("ray_offset", "sdf_cells_per_wall"), minimum=0)
+        require_numbers(self, "labeller", ("sdf_resolution", "sdf_resolution_max"), integer=True,
+                        minimum=4)  # fmt: skip
         require_bool(self, "labeller", ("support_plane",))
+        require_choice(self, "labeller", "approach_preference", _PREFERENCES)
         # Hydra hands lists over; keep the dataclass hashable and comparable
         object.__setattr__(self, "mass_range", tuple(float(v) for v in self.mass_range))
         object.__setattr__(self, "up", tuple(float(v) for v in self.up))
         lo, hi = self.mass_range
         if not 0 < lo <= hi:
-            raise ValueError(f"labeller.mass_range must be 0 < min <= max, got {self.mass_range}")
-        if len(self.up) != 3 or np.linalg.norm(self.up) < 1e-9:
-            raise ValueError(f"labeller.up must be a non-zero 3-vector, got {self.up}")
-        if self.approach_preference not in _PREFERENCES:
-            raise ValueError(
-                f"labeller.approach_preference must be one of {_PREFERENCES}, "
-                f"got {self.approach_preference!r}"
-            )
-        for name in ("grasp_force", "object_density", "moment_safety_factor"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"labeller.{name} must be positive, got {getattr(self, name)}")
+            raise ConfigError(f"labeller.mass_range must be 0 < min <= max, got {self.mass_range}")
+        if len(self.up) != 3 or not np.isfinite(self.up).all() or np.linalg.norm(self.up) < 1e-9:
+            raise ConfigError(f"labeller.up must be a finite non-zero 3-vector, got {self.up}")
 
 
 @dataclass
@@ -172,7 +174,8 @@ class DenseGraspLabeller:
         timings["rays"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        sdf = SDFGrid.from_mesh(mesh, resolution=cfg.sdf_resolution, seed=seed)
+        resolution = self.sdf_resolution_for(mesh, unit_width[antipodal & has_contact])
+        sdf = SDFGrid.from_mesh(mesh, resolution=resolution, seed=seed)
         timings["sdf"] = time.perf_counter() - t0
         return PreparedObject(
             mesh=mesh,
@@ -185,6 +188,23 @@ class DenseGraspLabeller:
             centroid=np.asarray(mesh.center_mass, dtype=np.float64),
             volume=float(mesh.volume),
             seconds=timings,
+        )
+
+    def sdf_resolution_for(self, mesh: trimesh.Trimesh, antipodal_widths: np.ndarray) -> int:
+        """Cells along the longest side of the collision field: ``sdf_resolution``, raised so a
+        wall as thin as the 5th percentile of the (K,) antipodal widths (mesh units) spans
+        ``sdf_cells_per_wall`` cells, at most ``sdf_resolution_max``. A field with cells as
+        wide as a wall fuses it, and every approach around it collides
+        (experiments/repair_thin_wall_sdf.py)."""
+        cfg = self.config
+        widths = np.asarray(antipodal_widths, dtype=np.float64)
+        widths = widths[widths > 0]
+        if cfg.sdf_cells_per_wall <= 0 or len(widths) == 0:
+            return cfg.sdf_resolution
+        thin = float(np.quantile(widths, 0.05))
+        need = int(np.ceil(cfg.sdf_cells_per_wall * float(mesh.extents.max()) / thin))
+        return int(
+            min(max(cfg.sdf_resolution, need), max(cfg.sdf_resolution_max, cfg.sdf_resolution))
         )
 
     def label_scale(

@@ -54,6 +54,7 @@ from scenegrasp.inference.onnx_format import (
     DECODER_OUTPUTS,
     EXPORT_FORMAT_VERSION,
     MANIFEST_FILE,
+    NET_OUTPUTS,  # noqa: F401  (importable from here, as before)
     SCENE_NET_FILE,
     net_outputs,
     open_session,

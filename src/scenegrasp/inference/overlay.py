@@ -102,10 +102,10 @@ def draw_overlay(
         if g > 0:
             seg = gripper_skeleton(obj.grasp_widths[:g].astype(np.float64))  # (g, 4, 2, 3)
             pts = transform_points(obj.grasp_poses[:g].astype(np.float64), seg.reshape(g, 8, 3))
-            rgb = np.round(255 * grasp_score_colors(obj.grasp_scores[:g])).astype(int)
+            grasp_rgb = np.round(255 * grasp_score_colors(obj.grasp_scores[:g])).astype(int)
             # worst first, so the best grasp is drawn on top
             for k in reversed(range(g)):
-                r, gr, b = (int(c) for c in rgb[k])
+                r, gr, b = (int(c) for c in grasp_rgb[k])
                 _segments(out, Kc, pts[k].reshape(-1, 2, 3), (r, gr, b), 1)
         uv, z = project(Kc, corners)
         front = z > 1e-6

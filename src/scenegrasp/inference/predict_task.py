@@ -229,6 +229,8 @@ def predict_split(cfg: DictConfig, predictor: Predictor) -> dict[str, Any]:
     eval`` (frames are read one at a time; the sensor depth, as a camera would give it)."""
     from scenegrasp.nocs.root import NocsRoot
 
+    if cfg.get("depth_scale") is not None:
+        raise InputError("depth_scale applies to depth=<file>; a root= split is NOCS mm")
     root = NocsRoot(str(cfg.root), str(cfg.split), flavour=str(cfg.get("flavour") or "auto"),
                     recover_poses=False, max_frames=cfg.get("max_frames"))  # fmt: skip
     out_dir = Path(str(cfg.get("out_dir") or cfg.paths.output_dir))

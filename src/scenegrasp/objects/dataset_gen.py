@@ -374,10 +374,15 @@ def hashed_config(cfg: DictConfig) -> dict[str, Any]:
     objects = _node(cfg, "objects")
     if isinstance(objects, dict) and objects.get("meshes") is None:
         objects.pop("meshes", None)  # sets made before user meshes existed keep their hash
+    labeller = _node(cfg, "labeller")
+    if isinstance(labeller, dict) and not labeller.get("sdf_cells_per_wall"):
+        # sets made before the wall-following field existed keep their hash
+        labeller.pop("sdf_cells_per_wall", None)
+        labeller.pop("sdf_resolution_max", None)
     return {
         "manifest_format_version": MANIFEST_FORMAT_VERSION,
         "objects": objects,
-        "labeller": _node(cfg, "labeller"),
+        "labeller": labeller,
         "label_distractors": bool(cfg.get("label_distractors", False)),
     }
 

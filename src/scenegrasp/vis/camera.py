@@ -1,5 +1,11 @@
-"""The camera moved to :mod:`scenegrasp.geometry.camera`; these names stay importable here."""
+"""The camera moved to :mod:`scenegrasp.geometry.camera`; every name of it, private ones included, stays importable here."""
 
-from scenegrasp.geometry.camera import Camera, Intrinsics, look_at_pose, orbit_camera
+from typing import Any
 
-__all__ = ["Camera", "Intrinsics", "look_at_pose", "orbit_camera"]
+import scenegrasp.geometry.camera as _moved
+from scenegrasp.geometry.camera import *  # noqa: F403
+from scenegrasp.geometry.camera import __all__ as __all__
+
+
+def __getattr__(name: str) -> Any:
+    return getattr(_moved, name)

@@ -304,3 +304,22 @@ def test_top_down_tie_break_prefers_the_hand_from_above():
     theta = _best_angles(free, angles, e1, e2, baseline, down)
     approach = np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2
     np.testing.assert_allclose(approach, down, atol=1e-9)
+
+
+def test_the_collision_field_follows_thin_walls_when_asked():
+    plate = trimesh.creation.box(extents=(1.0, 0.02, 0.5))  # a 2 % wall across a unit object
+    widths = np.full(100, 0.02)
+    off = DenseGraspLabeller(replace(CFG, sdf_resolution=48))
+    assert off.sdf_resolution_for(plate, widths) == 48
+    on = DenseGraspLabeller(replace(CFG, sdf_resolution=48, sdf_cells_per_wall=3.0))
+    assert on.sdf_resolution_for(plate, widths) == 150  # 3 cells across 0.02 of a unit side
+    capped = DenseGraspLabeller(replace(CFG, sdf_resolution=48, sdf_cells_per_wall=3.0,
+                                        sdf_resolution_max=100))  # fmt: skip
+    assert capped.sdf_resolution_for(plate, widths) == 100
+    assert on.sdf_resolution_for(plate, np.zeros(0)) == 48  # no antipodal pair: the base
+    thick = trimesh.creation.box(extents=(1.0, 0.5, 0.5))
+    assert on.sdf_resolution_for(thick, np.full(10, 0.5)) == 48  # never below the base
+    prepared = on.prepare(plate, seed=0)
+    assert prepared.sdf.spacing == pytest.approx(1.0 / 150, rel=0.1)
+    with pytest.raises(ValueError, match=r"labeller\.sdf_cells_per_wall must be a number >= 0"):
+        LabellerConfig(sdf_cells_per_wall=-1)

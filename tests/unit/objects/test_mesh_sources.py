@@ -130,6 +130,11 @@ def test_sets_without_user_meshes_keep_their_config_hash(tmp_path):
     plain = compose_config("generate_objects", ["objects=tiny", f"out_dir={tmp_path}"],
                            output_dir=tmp_path / "run")  # fmt: skip
     assert "meshes" not in hashed_config(plain)["objects"]
+    # nor sets made with the labeller's collision field off its wall-following raise
+    assert not {"sdf_cells_per_wall", "sdf_resolution_max"} & set(hashed_config(plain)["labeller"])
+    walls = compose_config("generate_objects", ["objects=tiny", "labeller.sdf_cells_per_wall=3"],
+                           output_dir=tmp_path / "run2")  # fmt: skip
+    assert hashed_config(walls)["labeller"]["sdf_cells_per_wall"] == 3
 
 
 @pytest.mark.parametrize(
