@@ -16,8 +16,8 @@ defaults:
 task_name: pipeline
 
 out_dir: ${paths.log_dir}/pipeline
-objects_preset: demo                  # conf/objects
-scenes_preset: demo                   # conf/scenes
+objects_preset: pipeline              # conf/objects
+scenes_preset: pipeline               # conf/scenes
 objects_root: ${paths.data_dir}/generated/objects/${objects_preset}
 scenes_root: ${paths.data_dir}/generated/scenes/${scenes_preset}
 stage1_experiment: pipeline_stage1    # conf/experiment

@@ -1,8 +1,8 @@
 # @package _global_
 # Stage 1 of `scenegrasp pipeline`: the paper's auto-encoder with N = 512 decoded points on the
-# demo object set (72 training items), about 4 min on 2 CPU cores.
+# pipeline object set (144 training items), 33 epochs (297 steps), about 3 min on 2 CPU cores.
 data:
-  root: ${paths.data_dir}/generated/objects/demo
+  root: ${paths.data_dir}/generated/objects/pipeline
   batch_size: 16
   num_workers: 0
   n_points: 512
@@ -23,8 +23,8 @@ loss:
 
 trainer:
   accelerator: cpu
-  max_epochs: 60
-  max_time: "00:00:08:00"    # a cap: 60 epochs (300 steps) take ~4.5 min on 2 unshared cores
+  max_epochs: 33
+  max_time: "00:00:08:00"    # a cap: 33 epochs (297 steps) take ~3 min on 2 unshared cores
   log_every_n_steps: 5
 
 callbacks:

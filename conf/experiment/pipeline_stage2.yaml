@@ -1,11 +1,12 @@
 # @package _global_
-# Stage 2 of `scenegrasp pipeline`: the fast network preset on the demo scenes (scenes=demo,
-# 450 training frames at 320x256), at most 11 min of fitting on 2 CPU cores; validation with
-# pose mAP and the pose diagnostics. The budget is what `scenegrasp pipeline` can spend within
-# its 30 min (install included); its learning curves (stage2/csv/metrics.csv) show that more
-# steps and more scenes still help (experiments/README.md, stage 2).
+# Stage 2 of `scenegrasp pipeline`: the fast network preset on the pipeline scenes
+# (scenes=pipeline, 1,200 training frames at 320x256), 7 epochs (1,050 steps, the learning rate
+# decaying over all of them) inside an 11-min cap on 2 CPU cores; validation with pose mAP and the
+# pose diagnostics. The budget is what `scenegrasp pipeline` can spend within its 30 min
+# (install included). On the 450 frames of scenes=demo the same steps over-fitted from the 8th
+# of 20 epochs (training loss 7.0 -> 4.1, validation flat at 6.5-7.0).
 data:
-  root: ${paths.data_dir}/generated/scenes/demo
+  root: ${paths.data_dir}/generated/scenes/pipeline
   embeddings_path: ${data.root}/embeddings.npz
   test_split: test
   batch_size: 8
@@ -15,12 +16,12 @@ model:
   optimizer:
     lr: 1.0e-3
   scheduler:
-    warmup_epochs: 1.0
+    warmup_epochs: 0.4        # 60 steps
   val_pose_map: true
 
 trainer:
   accelerator: cpu
-  max_epochs: 20
+  max_epochs: 7
   max_time: "00:00:11:00"
   log_every_n_steps: 5
   num_sanity_val_steps: 0
