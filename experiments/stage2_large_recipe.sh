@@ -4,11 +4,11 @@
 # its warm-up (125 steps) and its decay over all of them, validated every 450 steps, two
 # variants side by side on one thread each (max_time caps each at 1 h 40 min):
 #   defaults:  today's defaults;
-#   yaw_bins:  + scene_net.config.yaw_bins=12 (its bins had barely started learning after the
-#              1,500 steps of experiments/stage2_large_study.sh).
+#   class_mean: + scene_net.config.embedding_start=class_mean (better shapes in
+#              experiments/stage2_class_head_study.sh).
 # Each is scored by `scenegrasp eval` on the 200 test frames (experiments/stage2_variant.sh,
-# predicted without the depth refinement), then again predicted with `refine.mode=translation`
-# (experiments/stage2_refine.sh, results in <name>_refine_translation).
+# predicted with predict's defaults: depth refinement and grasp filter), then again predicted
+# with `refine.mode=none` (experiments/stage2_refine.sh, results in <name>_refine_none).
 # Needs the scene set and its embeddings from experiments/stage2_large_study.sh's first lines.
 #   bash experiments/stage2_large_recipe.sh <stage-1 checkpoint>
 set -euo pipefail
@@ -20,16 +20,16 @@ steps=(trainer.max_epochs=15 trainer.max_steps=4500 trainer.val_check_interval=4
 variant="bash experiments/stage2_variant.sh stage2_large_recipe"
 failed=0
 $variant defaults "$stage1" "${steps[@]}" & a=$!
-$variant yaw_bins "$stage1" "${steps[@]}" scene_net.config.yaw_bins=12 & b=$!
+$variant class_mean "$stage1" "${steps[@]}" scene_net.config.embedding_start=class_mean & b=$!
 wait $a || failed=1
 wait $b || failed=1
 [ $failed = 0 ] || { echo "a variant failed (its log is above)" >&2; exit 1; }
 python experiments/stage2_diagnostics.py outputs/stage2_large_recipe/* |
   tee experiments/results/stage2_large_recipe/diagnostics.md
-# the depth refinement on both (experiments/stage2_refine.sh)
+# both again without the depth refinement (experiments/stage2_refine.sh)
 failed=0
-bash experiments/stage2_refine.sh stage2_large_recipe defaults "$stage1" translation & a=$!
-bash experiments/stage2_refine.sh stage2_large_recipe yaw_bins "$stage1" translation & b=$!
+bash experiments/stage2_refine.sh stage2_large_recipe defaults "$stage1" none & a=$!
+bash experiments/stage2_refine.sh stage2_large_recipe class_mean "$stage1" none & b=$!
 wait $a || failed=1
 wait $b || failed=1
 [ $failed = 0 ] || { echo "a refinement run failed (its log is above)" >&2; exit 1; }

@@ -89,7 +89,7 @@ def test_command_help_shows_the_config(capsys):
     assert cli.main(["generate", "objects", "--help"]) == 0
     out = capsys.readouterr().out
     assert "procedural objects" in out  # our line
-    assert "objects: default, demo, physics_check, tiny" in out  # Hydra's group listing
+    assert "objects: default, demo, physics_check, pipeline, tiny" in out  # Hydra's group listing
     assert "scales_per_instance" in out
 
 
