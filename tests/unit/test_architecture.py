@@ -224,3 +224,47 @@ def test_moved_modules_still_export_every_name():
         missing = [n for n in names if getattr(old, n, None) is not getattr(new, n)]
         assert not missing, f"{old_name} lost {missing} of {new_name}"
         assert set(old.__all__) == set(new.__all__)
+
+
+#: Module size limit of docs/architecture.md, in lines.
+MAX_MODULE_LINES = 500
+
+#: Modules over the limit today, with their size: each may only shrink (issue 18 splits them).
+KNOWN_OVERSIZED: dict[str, int] = {
+    "cli.py": 686,
+    "data/scene_data.py": 673,
+    "data/scene_targets.py": 580,
+    "grasps/physics.py": 978,
+    "inference/predictor.py": 709,
+    "losses/shape_grasp.py": 609,
+    "metrics/pose_map.py": 552,
+    "models/scene_module.py": 558,
+    "models/scene_net/decode.py": 646,
+    "models/scene_net/network.py": 634,
+    "models/shape_grasp_module.py": 560,
+    "nocs/io.py": 756,
+    "nocs/root.py": 556,
+    "objects/dataset_gen.py": 982,
+    "objects/mesh_io.py": 728,
+    "objects/procedural/_shapes.py": 526,
+    "predictions.py": 681,
+    "training/tracking.py": 575,
+    "training/train.py": 530,
+}
+
+
+def _module_lines() -> dict[str, int]:
+    return {
+        p.relative_to(PACKAGE).as_posix(): len(p.read_text().splitlines())
+        for p in sorted(PACKAGE.rglob("*.py"))
+    }
+
+
+def test_modules_stay_under_the_size_limit():
+    lines = _module_lines()
+    new = {m: n for m, n in lines.items() if n > MAX_MODULE_LINES and m not in KNOWN_OVERSIZED}
+    grown = {m: (KNOWN_OVERSIZED[m], n) for m, n in lines.items() if n > KNOWN_OVERSIZED.get(m, n)}
+    fixed = sorted(m for m in KNOWN_OVERSIZED if lines.get(m, 0) <= MAX_MODULE_LINES)
+    assert not new, f"modules over {MAX_MODULE_LINES} lines: {new}; split them"
+    assert not grown, f"oversized modules grew (listed size, now): {grown}; split them"
+    assert not fixed, f"now under the limit (or gone), so remove from KNOWN_OVERSIZED: {fixed}"

@@ -17,13 +17,15 @@ from scipy.spatial.transform import Rotation
 
 from scenegrasp.geometry.camera import Camera, Intrinsics
 from scenegrasp.objects.procedural import generate_object
-from scenegrasp.scenes import render as scene_render
 from scenegrasp.scenes.render import (
     Appearance,
     BackgroundSurface,
     Lighting,
     RenderObject,
+    inputs,
+    raycast,
     render_scene,
+    shadows,
     texture_weight,
 )
 
@@ -279,12 +281,12 @@ def test_shadow_culling_changes_nothing(mug, monkeypatch, room, light_world):
     def cast_all(origins, *args):
         return np.ones(len(origins), bool), np.ones(len(origins), bool)
 
-    culling = scene_render._may_be_blocked
-    monkeypatch.setattr(scene_render, "_may_be_blocked", spy)
+    culling = shadows._may_be_blocked
+    monkeypatch.setattr(shadows, "_may_be_blocked", spy)
     culled = render_scene(objects, INTR, background, lighting)
     if not room and light_world[1] > 0:  # lit from above: most table rays are culled
         assert cast_fraction[0] < 0.7
-    monkeypatch.setattr(scene_render, "_may_be_blocked", cast_all)
+    monkeypatch.setattr(shadows, "_may_be_blocked", cast_all)
     brute = render_scene(objects, INTR, background, lighting)
     np.testing.assert_array_equal(culled.color, brute.color)
     plain = render_scene(objects, INTR, background, dataclasses.replace(lighting, shadows=False))
@@ -302,7 +304,7 @@ def _one_scene(objects, background):
     from embreex.mesh_construction import TriangleMesh
     from embreex.rtcore_scene import EmbreeScene
 
-    geom = scene_render._assemble(objects, background)
+    geom = raycast._assemble(objects, background)
     offsets = np.cumsum([0] + [len(v) for v in geom.vertices])
     faces = np.concatenate([f + o for f, o in zip(geom.faces, offsets)]).astype(np.int32)
     scene = EmbreeScene(robust=True)
@@ -315,7 +317,7 @@ def _reference_hits(objects, background, intr):
     """(surface, depth, unit normals facing the camera, barycentric distance to the hit
     triangle's nearest edge; inf for a miss) of every pixel, from one scene."""
     scene, surface_of_face = _one_scene(objects, background)
-    origins, directions = scene_render._pixel_rays(intr)
+    origins, directions = raycast._pixel_rays(intr)
     res = scene.run(origins, directions, output=1)
     hit = res["primID"] >= 0
     n = res["Ng"]
@@ -358,11 +360,11 @@ def test_split_scenes_give_the_one_scene_primary_hits(mug):
     footprint_fraction, hidden_faces = [], 0
     for objects, background in _split_scene_cases(mug):
         surface, depth, normals, edge_distance = _reference_hits(objects, background, INTR)
-        geom = scene_render._assemble(objects, background)
-        scenes = scene_render._build_scenes(geom, shadows=False)
-        spheres = scene_render._bounding_spheres(geom)
-        footprint = scene_render._object_footprint(geom, spheres, INTR)
-        hits = scene_render._primary_hits(scenes, INTR, footprint)
+        geom = raycast._assemble(objects, background)
+        scenes = raycast._build_scenes(geom, shadows=False)
+        spheres = raycast._bounding_spheres(geom)
+        footprint = raycast._object_footprint(geom, spheres, INTR)
+        hits = raycast._primary_hits(scenes, INTR, footprint)
         # embree builds may differ in the last float bits (different BVHs), which can send a
         # ray that grazes a triangle edge to its neighbour: exact ids away from edges, a few
         # changes at edges, and the floats to tolerances far below any real error (1e-5 on
@@ -375,7 +377,7 @@ def test_split_scenes_give_the_one_scene_primary_hits(mug):
         np.testing.assert_allclose(hits.normals[same], normals[same], rtol=0, atol=1e-5)
         assert np.all(footprint[(surface >= 0) & (surface < len(objects))])
         footprint_fraction.append(footprint.mean())
-        hidden_faces += sum(scene_render._hidden_back_faces(v, f).sum()
+        hidden_faces += sum(raycast._hidden_back_faces(v, f).sum()
                             for v, f in zip(geom.vertices[len(objects):], geom.faces[len(objects):]))  # fmt: skip
     assert min(f for f in footprint_fraction if f > 0) < 0.5  # object rays are culled
     assert hidden_faces > 0  # and background faces left out
@@ -384,11 +386,11 @@ def test_split_scenes_give_the_one_scene_primary_hits(mug):
 def test_split_scenes_give_the_one_scene_shadows(mug):
     for objects, background in _split_scene_cases(mug)[:4]:
         scene, _ = _one_scene(objects, background)
-        geom = scene_render._assemble(objects, background)
-        scenes = scene_render._build_scenes(geom, shadows=True)
-        spheres = scene_render._bounding_spheres(geom)
-        hits = scene_render._primary_hits(scenes, INTR, np.ones(INTR.width * INTR.height, bool))
-        origins = hits.points + np.float32(scene_render.SHADOW_OFFSET) * hits.normals
+        geom = raycast._assemble(objects, background)
+        scenes = raycast._build_scenes(geom, shadows=True)
+        spheres = raycast._bounding_spheres(geom)
+        hits = raycast._primary_hits(scenes, INTR, np.ones(INTR.width * INTR.height, bool))
+        origins = hits.points + np.float32(inputs.SHADOW_OFFSET) * hits.normals
         for light in ([0.3, -1.0, -0.4], [-0.7, -0.2, 0.5], [0.1, 0.9, -0.2]):
             l32 = (np.asarray(light) / np.linalg.norm(light)).astype(np.float32)
             ndl = hits.normals @ l32
@@ -396,8 +398,8 @@ def test_split_scenes_give_the_one_scene_shadows(mug):
             lit = np.flatnonzero(ndl > 0)
             blocked = scene.run(origins[lit], l32[None], query="OCCLUDED") != -1
             expected[lit[blocked]] = 0.0
-            occluders = scene_render._occluders(geom, spheres)
-            scene_render._shadow(ndl, l32, origins, scenes, occluders)
+            occluders = shadows._occluders(geom, spheres)
+            shadows._shadow(ndl, l32, origins, scenes, occluders)
             # one BVH against several: a shadow ray grazing an edge may decide differently
             differ = ndl != expected
             assert differ.sum() <= max(3, 1e-3 * len(ndl)), f"{differ.sum()} shadow pixels differ"
@@ -407,18 +409,18 @@ def test_split_scenes_give_the_one_scene_shadows(mug):
 def test_back_faces_are_left_out_only_of_closed_convex_surfaces():
     box = trimesh.creation.box([0.4, 0.3, 0.2])
     box.apply_translation([0.5, 0.4, 1.0])  # the camera sees its -x, -y and -z sides
-    hidden = scene_render._hidden_back_faces(box.vertices, box.faces)
+    hidden = raycast._hidden_back_faces(box.vertices, box.faces)
     assert hidden.sum() == 6 and np.all(box.face_normals[hidden] @ [0.5, 0.4, 1.0] > 0)
     plane = _plane(1.0)  # open: both sides are visible
-    assert not scene_render._hidden_back_faces(plane.vertices, plane.faces).any()
+    assert not raycast._hidden_back_faces(plane.vertices, plane.faces).any()
     inside = trimesh.creation.box([3.0, 3.0, 3.0])  # the camera is inside
-    assert not scene_render._hidden_back_faces(inside.vertices, inside.faces).any()
+    assert not raycast._hidden_back_faces(inside.vertices, inside.faces).any()
     flipped = box.copy()
     flipped.invert()  # inward normals
-    assert not scene_render._hidden_back_faces(flipped.vertices, flipped.faces).any()
+    assert not raycast._hidden_back_faces(flipped.vertices, flipped.faces).any()
     mug = generate_object("mug", 3)  # closed, not convex
     lifted = mug.vertices + np.array([0.0, 0.0, 1.0])
-    assert not scene_render._hidden_back_faces(lifted, mug.faces).any()
+    assert not raycast._hidden_back_faces(lifted, mug.faces).any()
 
 
 def test_specular_highlight_brightens_the_sphere():
