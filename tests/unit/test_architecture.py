@@ -49,9 +49,7 @@ KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
     ("metrics.scene_diagnostics", "models.scene_net.decode"),
     ("metrics.scene_diagnostics", "models.scene_net.pose_anchor"),
     ("objects.dataset_gen", "grasps.labeller"),
-    ("objects.dataset_gen", "grasps.labels"),
     ("objects.dataset_gen", "vis.object_grid"),
-    ("objects.object_set", "grasps.labels"),
     ("objects.repair_bench", "grasps.labeller"),
     ("training.retest", "cli"),
 })  # fmt: skip
@@ -208,6 +206,7 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
 
 #: Old module -> where it moved; the old path must keep every name of the new one.
 MOVED = {
+    "scenegrasp.grasps.labels": "scenegrasp.objects.grasp_labels",
     "scenegrasp.evaluation.pose": "scenegrasp.metrics.pose_map",
     "scenegrasp.evaluation.pose_metric": "scenegrasp.metrics.pose_metric",
     "scenegrasp.evaluation.predictions": "scenegrasp.predictions",

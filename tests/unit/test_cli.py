@@ -22,10 +22,10 @@ from scenegrasp.config import (
     config_dir,
 )
 from scenegrasp.grasps import tasks as grasp_tasks
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.objects import dataset_gen
 from scenegrasp.objects.canonical import canonicalize
 from scenegrasp.objects.categories import get_category
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.utils.bench import BenchRecord
 from scenegrasp.utils.io import atomic_path
 

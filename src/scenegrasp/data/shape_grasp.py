@@ -1,7 +1,7 @@
 """Stage-1 data: the (instance, scale) grasp-label files of an object set, as training batches.
 
 One item is one label file ``grasp_labels/<split>/<synset>/<instance>/scale_<k>.npz`` (see
-:mod:`scenegrasp.grasps.labels`), its labelled points shuffled and subsampled to ``n_points``
+:mod:`scenegrasp.objects.grasp_labels`), its labelled points shuffled and subsampled to ``n_points``
 without replacement. A file with fewer points than ``n_points`` is an error (``ValueError``
 naming the file): sampling with replacement would duplicate points and bias the Chamfer loss,
 and the labeller writes a fixed number of points per file, so the fix is to match ``n_points``
@@ -47,8 +47,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.objects.categories import get_category
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.objects.object_set import ObjectItem, ObjectSet
 
 _GENERATE_HINT = (

@@ -57,9 +57,9 @@ import trimesh
 from scenegrasp.config import ConfigError
 from scenegrasp.geometry.sdf import SDFGrid
 from scenegrasp.grasps.collision import CollisionWorld, boxes_collide
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.canonical import MeshError
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.utils.fields import require_bool, require_choice, require_numbers
 
 _PREFERENCES = ("top_down", "centroid")

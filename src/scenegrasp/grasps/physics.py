@@ -53,8 +53,8 @@ import pybullet as pb
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.utils.io import write_text_atomic
 from scenegrasp.utils.worker_lifetime import with_parent_watch
 

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.grasps.physics import PhysicsConfig, PhysicsGraspChecker, check_labels
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.objects.mesh_io import load_mesh
 from scenegrasp.objects.object_set import ObjectItem, ObjectSet
 from scenegrasp.utils.io import write_json_atomic, write_text_atomic

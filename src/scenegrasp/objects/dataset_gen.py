@@ -65,13 +65,13 @@ from tqdm import tqdm
 
 import scenegrasp
 from scenegrasp.config import ConfigError, ScenegraspError
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.objects.categories import (
     CATEGORIES,
     DISTRACTOR,
     get_category,
     sample_scales,
 )
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.utils.io import (
     read_json,
     stable_hash,

@@ -18,7 +18,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from scenegrasp.grasps.labels import GraspLabels
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.objects.mesh_io import CanonicalMesh, ModelRecord, NocsObjModels
 
 _SCALE_FILE = re.compile(r"scale_(\d+)\.npz$")

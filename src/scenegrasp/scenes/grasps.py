@@ -1,6 +1,6 @@
 """Scene-level ground-truth grasps: each object's dense labels, posed, free of the table and its neighbours.
 
-An object's grasp labels (:class:`~scenegrasp.grasps.labels.GraspLabels`, at the scale it was
+An object's grasp labels (:class:`~scenegrasp.objects.grasp_labels.GraspLabels`, at the scale it was
 placed at) are collision-free with the object itself and, with the labeller's support plane, with
 a table under its base: the labeller chose each positive point's approach as the centre of its
 longest run of free approach angles. In a scene that grasp may
@@ -48,8 +48,8 @@ from scenegrasp.geometry.sdf import SDFGrid
 from scenegrasp.geometry.transforms import similarity_matrix
 from scenegrasp.grasps.collision import CollisionWorld
 from scenegrasp.grasps.labeller import LabellerConfig, open_hand_collides
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import PandaGripper, grasp_pose
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.scenes.layout import ObjectPool, PlacedObject, SceneLayout
 from scenegrasp.utils.io import atomic_path
 

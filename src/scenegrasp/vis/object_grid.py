@@ -18,13 +18,13 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import grasp_pose
 from scenegrasp.objects.categories import (
     CATEGORY_NAMES,
     DISTRACTOR,
     get_category,
 )
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.objects.object_set import ObjectSet
 from scenegrasp.utils.io import atomic_path
 from scenegrasp.vis.render import (

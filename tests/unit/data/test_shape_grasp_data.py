@@ -15,7 +15,7 @@ from scenegrasp.data.shape_grasp import (
     ShapeGraspDataset,
     assert_disjoint_instances,
 )
-from scenegrasp.grasps.labels import GraspLabels
+from scenegrasp.objects.grasp_labels import GraspLabels
 
 CLASS_ID = {"can": 4, "mug": 6}
 

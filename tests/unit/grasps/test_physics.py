@@ -10,7 +10,6 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from scenegrasp.grasps import physics
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.grasps.physics import (
     GraspOutcome,
     GraspResult,
@@ -23,6 +22,7 @@ from scenegrasp.grasps.physics import (
     hand_urdf,
 )
 from scenegrasp.gripper import PandaGripper, grasp_pose
+from scenegrasp.objects.grasp_labels import GraspLabels
 
 DOWN = np.array([0.0, 0.0, -1.0])  # approach from above (world z is up)
 

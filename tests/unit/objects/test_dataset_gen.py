@@ -16,7 +16,6 @@ import pytest
 import trimesh
 
 from scenegrasp.config import ConfigError, compose_config
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.objects.canonical import MeshError, canonicalize
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.dataset_gen import (
@@ -29,6 +28,7 @@ from scenegrasp.objects.dataset_gen import (
     instance_seed,
     plan_instances,
 )
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.utils.io import atomic_path
 
 FAIL_ENV = "SCENEGRASP_TEST_FAIL_SEEDS"

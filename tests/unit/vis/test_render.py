@@ -11,9 +11,9 @@ import pytest
 import trimesh
 
 from scenegrasp.geometry.camera import Camera, Intrinsics, look_at_pose, orbit_camera
-from scenegrasp.grasps.labels import GraspLabels
 from scenegrasp.gripper import grasp_pose
 from scenegrasp.objects.canonical import canonicalize
+from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.vis.object_grid import (
     GridItem,
     grid_image_size,
