@@ -27,7 +27,7 @@ config:
   scale_encoding: class_prior       # anchored scale: class_prior (x median training scale) | apparent (x depth)
   nocs_head: false                  # + a dense NOCS-map head; decoding fits poses to it (nocs_fit)
   nocs_pose: rotation               # what that fit gives: rotation | all (rotation, t, scale)
-  embedding_start: class_mean        # class_mean (residuals from its class's mean code) | mean (from the overall mean) | random (public)
+  embedding_start: mean              # mean (residuals from the overall mean code) | class_mean (from its class's mean: the fast preset's) | random (public)
   class_head: segmentation           # segmentation (paper: logits around the peak) | cell (stride-8 logits)
   yaw_bins: 0                        # K > 0: yaw of camera, laptop, mug from K bins + residuals; 0: the rotation channels
   depth_scale: 0.255                # input depth / 0.255 m (the public code feeds mm / 255)

@@ -27,6 +27,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("grasps",),
     ("nocs",),
     ("scenes",),
+    ("encoding",),
     ("data",),
     ("losses",),
     ("metrics",),
@@ -42,12 +43,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
     ("evaluation.run", "training.retest"),
     ("evaluation.run", "training.tracking"),
-    ("losses.scene", "models.scene_net.decode"),
-    ("losses.scene", "models.scene_net.pose_anchor"),
-    ("losses.scene", "models.scene_net.rotation"),
-    ("losses.yaw_bins", "models.scene_net.yaw_bins"),
-    ("metrics.scene_diagnostics", "models.scene_net.decode"),
-    ("metrics.scene_diagnostics", "models.scene_net.pose_anchor"),
     ("objects.dataset_gen", "grasps.labeller"),
     ("objects.dataset_gen", "vis.object_grid"),
     ("objects.repair_bench", "grasps.labeller"),
@@ -206,6 +201,10 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
 
 #: Old module -> where it moved; the old path must keep every name of the new one.
 MOVED = {
+    "scenegrasp.models.scene_net.nocs_fit": "scenegrasp.encoding.nocs_fit",
+    "scenegrasp.models.scene_net.pose_anchor": "scenegrasp.encoding.pose_anchor",
+    "scenegrasp.models.scene_net.rotation": "scenegrasp.encoding.rotation",
+    "scenegrasp.models.scene_net.yaw_bins": "scenegrasp.encoding.yaw_bins",
     "scenegrasp.grasps.labels": "scenegrasp.objects.grasp_labels",
     "scenegrasp.evaluation.pose": "scenegrasp.metrics.pose_map",
     "scenegrasp.evaluation.pose_metric": "scenegrasp.metrics.pose_metric",
@@ -238,7 +237,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "losses/shape_grasp.py": 609,
     "metrics/pose_map.py": 552,
     "models/scene_module.py": 558,
-    "models/scene_net/decode.py": 646,
     "models/scene_net/network.py": 634,
     "models/shape_grasp_module.py": 560,
     "nocs/io.py": 756,

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from scenegrasp.encoding.pose_anchor import PoseAnchor, decode_anchor
 from scenegrasp.inference.onnx_format import (
     DECODER_OUTPUTS,
     EXPORT_FORMAT_VERSION,
@@ -31,7 +32,6 @@ from scenegrasp.inference.onnx_format import (
 )
 from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
 from scenegrasp.models.scene_net.network import SceneGraspNetConfig, check_scene_inputs
-from scenegrasp.models.scene_net.pose_anchor import PoseAnchor, decode_anchor
 
 __all__ = ["DecoderInfo", "OnnxSceneNet", "OnnxShapeDecoder", "open_session", "read_manifest"]
 
@@ -78,7 +78,7 @@ class OnnxSceneNet:
 
     def pose_decoding(self, depth: Tensor, intrinsics: Tensor) -> PoseAnchor | None:
         """What decoding the outputs needs besides them (see
-        :func:`~scenegrasp.models.scene_net.pose_anchor.decode_anchor`)."""
+        :func:`~scenegrasp.encoding.pose_anchor.decode_anchor`)."""
         prior = None if self.scale_prior is None else self.scale_prior.to(depth.device)
         return decode_anchor(self.config, depth, intrinsics, prior)
 

@@ -59,6 +59,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from scenegrasp.config import ScenegraspError, dataclass_from_config
+from scenegrasp.encoding.pose_anchor import PoseAnchor
 from scenegrasp.inference.depth_refine import DepthRefineConfig, refine_objects
 from scenegrasp.inference.grasp_filter import GraspFilterConfig, filter_grasps
 from scenegrasp.models.scene_module import load_scene_net
@@ -69,7 +70,6 @@ from scenegrasp.models.scene_net.network import (
     SIZE_DIVISOR,
     SceneGraspNetConfig,
 )
-from scenegrasp.models.scene_net.pose_anchor import PoseAnchor
 from scenegrasp.models.shape_grasp_module import (
     CHECKPOINT_KEY,
     load_shapegrasp_checkpoint,

@@ -20,12 +20,12 @@ Decisions:
   over the masked cells and all channels; with no masked cell it is exactly 0 (its gradient
   too), not NaN. Depth is compared only where the target has a reading (``> depth_min``).
 * **Rotation.** The targets hold R row-major (9 numbers); they are encoded with
-  :func:`~scenegrasp.models.scene_net.rotation.rotation_to_output` in the network's
+  :func:`~scenegrasp.encoding.rotation.rotation_to_output` in the network's
   representation (``"9d"``: as is; ``"6d"``: the first two columns), so the L1 compares raw
   channels with raw channels. ``pose_encoding="absolute"``: translation (m) and scale (m) are
   compared as they are; ``"anchored"``: every target is first encoded relative to its cell,
   the cell's observed input depth and its viewing ray
-  (:mod:`~scenegrasp.models.scene_net.pose_anchor`), which needs the batch's input ``depth``
+  (:mod:`~scenegrasp.encoding.pose_anchor`), which needs the batch's input ``depth``
   and ``intrinsics``.
 * **Units.** The public code multiplies the pose and embedding targets by 100; we do not (the
   targets are metres, unit rotations and raw embeddings). Multiply ``pose_weight`` /
@@ -41,15 +41,15 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from scenegrasp.losses.yaw_bins import yaw_bin_loss
-from scenegrasp.models.scene_net.decode import CELL_STRIDE
-from scenegrasp.models.scene_net.pose_anchor import (
+from scenegrasp.encoding.pose_anchor import (
     PoseAnchor,
     anchor_for,
     anchored_targets_at,
     check_pose_encoding,
 )
-from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
+from scenegrasp.encoding.pose_channels import CELL_STRIDE
+from scenegrasp.encoding.rotation import rotation_channels, rotation_to_output
+from scenegrasp.losses.yaw_bins import yaw_bin_loss
 from scenegrasp.utils.fields import require_choice, require_numbers
 
 __all__ = [

@@ -1,4 +1,4 @@
-"""The yaw-bin term of the stage-2 loss (:mod:`scenegrasp.models.scene_net.yaw_bins`).
+"""The yaw-bin term of the stage-2 loss (:mod:`scenegrasp.encoding.yaw_bins`).
 
 At every ``field_mask`` cell whose owner has a yaw (not symmetric about its y axis: cameras,
 laptops, and mugs unless their handle is known to be hidden), the cross-entropy of the K bin
@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from scenegrasp.models.scene_net.yaw_bins import has_yaw, yaw_angle, yaw_bin_targets
+from scenegrasp.encoding.yaw_bins import has_yaw, yaw_angle, yaw_bin_targets
 from scenegrasp.objects.categories import CATEGORIES
 
 __all__ = ["owner_has_yaw", "yaw_bin_loss"]

@@ -41,14 +41,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from scenegrasp.encoding.peaks import Detections, detection_classes
+from scenegrasp.encoding.pose_anchor import PoseAnchor
+from scenegrasp.encoding.pose_channels import CELL_STRIDE
+from scenegrasp.encoding.pose_decode import pose_from_channels
 from scenegrasp.geometry.rotations import rotation_error_deg
-from scenegrasp.models.scene_net.decode import (
-    CELL_STRIDE,
-    Detections,
-    detection_classes,
-    pose_from_channels,
-)
-from scenegrasp.models.scene_net.pose_anchor import PoseAnchor
 from scenegrasp.objects.categories import instance_symmetric
 
 __all__ = ["POSE_DIAGNOSTIC_KEYS", "SceneDiagnostics"]

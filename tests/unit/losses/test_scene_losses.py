@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from scenegrasp.encoding.rotation import rotation_to_output
 from scenegrasp.losses.scene import (
     LOSS_TERMS,
     SceneLossConfig,
@@ -20,7 +21,6 @@ from scenegrasp.losses.scene import (
     scene_loss,
     segmentation_loss,
 )
-from scenegrasp.models.scene_net.rotation import rotation_to_output
 
 B, H, W, S, E = 2, 16, 24, 8, 5
 h, w = H // S, W // S

@@ -7,9 +7,9 @@ import math
 import pytest
 import torch
 
+from scenegrasp.encoding.yaw_bins import yaw_angle
 from scenegrasp.metrics.scene_diagnostics import POSE_DIAGNOSTIC_KEYS, SceneDiagnostics
 from scenegrasp.models.scene_net.decode import Detections
-from scenegrasp.models.scene_net.yaw_bins import yaw_angle
 
 H, W, S = 32, 48, 8
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenegrasp.models.scene_net.nocs_fit import (
+from scenegrasp.encoding.nocs_fit import (
     NocsFitConfig,
     fit_detections,
     fit_similarity,

@@ -6,10 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenegrasp.losses.scene import pose_pairs, scene_loss
-from scenegrasp.models.scene_net.decode import decode_batch
-from scenegrasp.models.scene_net.heads import PoseParts
-from scenegrasp.models.scene_net.pose_anchor import (
+from scenegrasp.encoding.pose_anchor import (
     DEPTH_UNIT,
     FALLBACK_DEPTH,
     PoseAnchor,
@@ -19,6 +16,9 @@ from scenegrasp.models.scene_net.pose_anchor import (
     encode_anchored,
     ray_rotation,
 )
+from scenegrasp.encoding.pose_channels import PoseParts
+from scenegrasp.losses.scene import pose_pairs, scene_loss
+from scenegrasp.models.scene_net.decode import decode_batch
 
 K = torch.tensor([[577.5, 0.0, 319.5], [0.0, 577.5, 239.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
 

@@ -9,6 +9,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from scenegrasp.encoding.rotation import rotation_channels, rotation_to_output
+from scenegrasp.encoding.yaw_bins import yaw_angle, yaw_bin_targets
 from scenegrasp.gripper import grasp_pose as grasp_pose_np
 from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt
 from scenegrasp.models.scene_net.decode import (
@@ -21,8 +23,6 @@ from scenegrasp.models.scene_net.decode import (
     to_camera,
     window_class,
 )
-from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
-from scenegrasp.models.scene_net.yaw_bins import yaw_angle, yaw_bin_targets
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
 
 H, W, E = 64, 96, 8
@@ -467,7 +467,7 @@ def test_decode_scene_one_decoder_pass_equals_per_image():
 @pytest.mark.parametrize("shape", [(1, 1), (3, 5), (17, 9), (48, 64)])
 def test_window_max_equals_max_pool(d, shape):
     """The separable doubling window max against max_pool2d (-inf padding), NaN included."""
-    from scenegrasp.models.scene_net.decode import _window_max
+    from scenegrasp.encoding.peaks import _window_max
 
     torch.manual_seed(d)
     for dtype in (torch.float32, torch.float64):

@@ -391,7 +391,7 @@ def test_split_pose_reads_the_channel_layout(rotation):
 
 @pytest.mark.parametrize("preset", ["paper", "fast"])
 def test_a_fresh_network_predicts_the_fitted_mean_embedding(preset):
-    net = _tiny(preset)  # train mode: the first step's batch statistics
+    net = _tiny(preset, embedding_start="mean")  # train mode: the first step's batch statistics
     assert not net.embedding_mean_fitted
     codes = 0.05 * torch.randn(40, 16, generator=torch.Generator().manual_seed(1)) + 0.2
     net.fit_embedding_mean(codes)
@@ -409,7 +409,7 @@ def test_a_fresh_network_predicts_the_fitted_mean_embedding(preset):
 
 
 def test_the_public_embedding_start_is_he_normal_and_refuses_unknown_starts():
-    mean, public = _tiny("fast"), _tiny("fast", embedding_start="random")
+    mean, public = _tiny("fast", embedding_start="mean"), _tiny("fast", embedding_start="random")
     rows = slice(0, 16)
     w_mean = mean.cell_heads.merges[0].predictor.weight[rows]
     w_public = public.cell_heads.merges[0].predictor.weight[rows]
@@ -419,9 +419,9 @@ def test_the_public_embedding_start_is_he_normal_and_refuses_unknown_starts():
 
 
 def test_a_checkpoint_without_the_embedding_mean_loads_as_it_computed():
-    net = _tiny("fast").eval()
+    net = _tiny("fast", embedding_start="mean").eval()
     old = {k: v for k, v in net.state_dict().items() if not k.startswith("embedding_mean")}
-    reloaded = _tiny("fast")
+    reloaded = _tiny("fast", embedding_start="mean")
     reloaded.fit_embedding_mean(torch.ones(4, 16))  # whatever it held is replaced
     reloaded.load_state_dict(old, strict=True)
     reloaded.eval()
@@ -498,7 +498,7 @@ def test_a_class_mean_origin_weights_each_classes_mean_code_by_the_cells_class_b
     with torch.no_grad():
         out = net(*_inputs(1))
     # the residual: the same weights in a network whose origin is zero
-    plain = _tiny("fast", class_head=class_head).eval()
+    plain = _tiny("fast", embedding_start="mean", class_head=class_head).eval()
     state = {k: v for k, v in net.state_dict().items() if k != "embedding_class_mean"}
     plain.load_state_dict(state)
     plain.embedding_mean.zero_()

@@ -8,7 +8,7 @@ import torch
 from scipy.linalg import polar
 from scipy.spatial.transform import Rotation
 
-from scenegrasp.models.scene_net.rotation import (
+from scenegrasp.encoding.rotation import (
     ROTATION_REPRESENTATIONS,
     nearest_rotation_quaternion,
     nearest_rotation_svd,

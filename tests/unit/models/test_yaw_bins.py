@@ -10,7 +10,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from scenegrasp.data.scene_targets import canonical_symmetric_rotation
-from scenegrasp.models.scene_net.yaw_bins import (
+from scenegrasp.encoding.yaw_bins import (
     apply_yaw_bins,
     has_yaw,
     with_yaw,

@@ -3,10 +3,11 @@
 - :mod:`~scenegrasp.models.scene_net.network`: :class:`SceneGraspNet`, its config and presets;
 - :mod:`~scenegrasp.models.scene_net.backbone`: stems, ResNet trunk, FPN;
 - :mod:`~scenegrasp.models.scene_net.heads`: semantic-FPN heads and the pose channel layout;
-- :mod:`~scenegrasp.models.scene_net.rotation`: rotation channels <-> rotation matrices;
+- :mod:`~scenegrasp.encoding.rotation`: rotation channels <-> rotation matrices;
 - :mod:`~scenegrasp.models.scene_net.flops`: FLOP counting by forward hooks.
 """
 
+from scenegrasp.encoding.rotation import rotation_channels, rotation_from_output
 from scenegrasp.models.scene_net.flops import FlopCount, count_flops
 from scenegrasp.models.scene_net.heads import PoseParts, pose_channels, split_pose
 from scenegrasp.models.scene_net.network import (
@@ -18,7 +19,6 @@ from scenegrasp.models.scene_net.network import (
     check_scene_inputs,
     preset_config,
 )
-from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_from_output
 
 __all__ = [
     "OUTPUT_KEYS",

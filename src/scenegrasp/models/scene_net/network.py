@@ -52,10 +52,10 @@ from torch import Tensor, nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from scenegrasp.config import dataclass_from_config
+from scenegrasp.encoding.pose_anchor import PoseAnchor, check_pose_encoding, decode_anchor
+from scenegrasp.encoding.rotation import rotation_channels, rotation_to_output
 from scenegrasp.models.scene_net.backbone import FPN, DepthStem, ResNetTrunk, RGBStem
 from scenegrasp.models.scene_net.heads import HeadGroup, pose_channels
-from scenegrasp.models.scene_net.pose_anchor import PoseAnchor, check_pose_encoding, decode_anchor
-from scenegrasp.models.scene_net.rotation import rotation_channels, rotation_to_output
 
 __all__ = [
     "CELL_OUTPUTS",
@@ -138,7 +138,7 @@ class SceneGraspNetConfig:
             fitted when training starts) or ``"apparent"`` (over the centre's depth).
         nocs_head: a dense head of 3 more channels, ``nocs`` (B, 3, H, W): each pixel's
             canonical coordinates (the NOCS map), from which decoding fits the pose to the
-            observed depth (:mod:`~scenegrasp.models.scene_net.nocs_fit`).
+            observed depth (:mod:`~scenegrasp.encoding.nocs_fit`).
         nocs_pose: what that fit gives a detection: ``"rotation"`` (t and scale stay the pose
             head's) or ``"all"`` (rotation, translation and scale).
         embedding_start: ``"mean"`` (the embedding channels start near zero, as residuals from
@@ -152,7 +152,7 @@ class SceneGraspNetConfig:
             output of the stride-8 heads, which read the coarser, wider-context levels p3-p5,
             trained at every cell with the class of the cell's centre pixel).
         yaw_bins: K > 0 adds a ``yaw`` output of 2K channels at stride 8 (K bin logits, K
-            residuals; :mod:`~scenegrasp.models.scene_net.yaw_bins`) whose best bin replaces the
+            residuals; :mod:`~scenegrasp.encoding.yaw_bins`) whose best bin replaces the
             regressed yaw of the classes without a symmetry axis; 0: the rotation channels alone.
         depth_scale: depth is divided by this (m) on input, and the depth head's output
             multiplied by it. 0.255: the public code feeds millimetres / 255.
@@ -265,7 +265,8 @@ class SceneGraspNetConfig:
         BasicBlock trunk [1, 1, 2, 1] of widths 16/32/64/128 (plain 3x3 convs: on CPU they ran
         faster per FLOP than depthwise-separable ones), FPN 32, and two shared head groups (one
         stride-4 merge of width 16 for heatmap + segmentation + depth, one stride-8 merge of
-        width 32 for embedding + pose).
+        width 32 for embedding + pose). The embedding starts at each class's mean code
+        (``embedding_start="class_mean"``: Chamfer 1.82 against 2.42 cm in the 500-scene recipe).
         """
         fast = cls(
             rgb_stem_channels=16,
@@ -279,6 +280,7 @@ class SceneGraspNetConfig:
             dense_head_channels=16,
             cell_head_channels=32,
             shared_heads=True,
+            embedding_start="class_mean",
         )
         return replace(fast, **overrides)
 
@@ -444,7 +446,7 @@ class SceneGraspNet(nn.Module):
 
     def pose_decoding(self, depth: Tensor, intrinsics: Tensor | Any) -> PoseAnchor | None:
         """What decoding this network's outputs for ``depth`` (B, 1, H, W) needs (see
-        :func:`~scenegrasp.models.scene_net.pose_anchor.decode_anchor`)."""
+        :func:`~scenegrasp.encoding.pose_anchor.decode_anchor`)."""
         prior = self.scale_prior if self.uses_scale_prior else None
         return decode_anchor(self.config, depth, intrinsics, prior)
 
