@@ -17,10 +17,10 @@ from omegaconf import OmegaConf
 
 from scenegrasp.config import compose_config
 from scenegrasp.grasps.labeller import DenseGraspLabeller, LabellerConfig
+from scenegrasp.objects.breakage import break_mesh
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.procedural import generate_object
 from scenegrasp.objects.remesh import RemeshConfig, remesh
-from scenegrasp.objects.repair_bench import break_mesh
 
 
 def main() -> None:

@@ -36,17 +36,13 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("inference",),
     ("evaluation",),
     ("training",),
-    ("pipeline", "cli", "__main__"),
+    ("tasks", "pipeline", "cli", "__main__"),
 )
 
 #: (importing module, imported module): today's imports against the flow (issue 18 removes them).
 KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
-    ("evaluation.run", "training.retest"),
-    ("evaluation.run", "training.tracking"),
     ("objects.dataset_gen", "grasps.labeller"),
     ("objects.dataset_gen", "vis.object_grid"),
-    ("objects.repair_bench", "grasps.labeller"),
-    ("training.retest", "cli"),
 })  # fmt: skip
 
 #: Module import cycles allowed (sorted tuples of module names): none.
@@ -167,8 +163,16 @@ def test_every_package_has_a_layer():
         _rank(module)
 
 
+def _shim_edges() -> set[tuple[str, str]]:
+    """(old, new) of every moved module: its shim at the old path may import the new home."""
+    short = lambda name: name.removeprefix("scenegrasp.")  # noqa: E731
+    return {(short(old), short(new)) for old, new in MOVED.items()}
+
+
 def test_imports_flow_from_high_layers_to_low_ones():
-    against = {(a, b) for a, imports in _graph().items() for b in imports if _rank(b) > _rank(a)}
+    graph = _graph()
+    against = {(a, b) for a, imports in graph.items() for b in imports if _rank(b) > _rank(a)}
+    against -= _shim_edges()
     new = sorted(against - KNOWN_AGAINST_THE_FLOW)
     gone = sorted(KNOWN_AGAINST_THE_FLOW - against)
     assert not new, f"imports against the layers (docs/architecture.md): {new}"
@@ -201,6 +205,8 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
 
 #: Old module -> where it moved; the old path must keep every name of the new one.
 MOVED = {
+    "scenegrasp.objects.repair_bench": "scenegrasp.tasks.bench_repair",
+    "scenegrasp.training.retest": "scenegrasp.tasks.retest",
     "scenegrasp.models.scene_net.nocs_fit": "scenegrasp.encoding.nocs_fit",
     "scenegrasp.models.scene_net.pose_anchor": "scenegrasp.encoding.pose_anchor",
     "scenegrasp.models.scene_net.rotation": "scenegrasp.encoding.rotation",

@@ -9,7 +9,7 @@ from omegaconf import open_dict
 
 from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.evaluation.oracle import OracleConfig, oracle_frame
-from scenegrasp.evaluation.run import _mesh_lookup, evaluate_split, run_eval
+from scenegrasp.evaluation.run import _mesh_lookup, evaluate_split
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.predictions import (
     PredictionFormatError,
@@ -17,6 +17,7 @@ from scenegrasp.predictions import (
     load_predictions,
 )
 from scenegrasp.scenes.grasps import SceneGrasps
+from scenegrasp.tasks.eval import run_eval
 from scenegrasp.utils.io import read_json
 
 POSE_KEYS = ("iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "5deg10cm", "10deg2cm",

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from scenegrasp.config import ConfigError, compose_config
-from scenegrasp.evaluation.run import run_eval
+from scenegrasp.tasks.eval import run_eval
 from scenegrasp.training.tracking import (
     finish_wandb,
     flat_scalars,
@@ -133,7 +133,7 @@ def test_tensorboard_writes_into_the_runs_version_folder(tracked):
 
 
 def test_a_folder_without_config_yaml_fails_before_evaluating(tmp_path, monkeypatch):
-    import scenegrasp.evaluation.run as run
+    import scenegrasp.tasks.eval as run
 
     def never(cfg):
         raise AssertionError("evaluated")

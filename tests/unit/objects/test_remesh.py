@@ -20,7 +20,7 @@ from scenegrasp.objects.remesh import (
     repair_report,
     surface_distance,
 )
-from scenegrasp.objects.repair_bench import BREAKAGES, break_mesh, run_case
+from scenegrasp.tasks.bench_repair import BREAKAGES, break_mesh, run_case
 
 COARSE = RemeshConfig(voxel=1 / 64, min_wall=0.03)
 

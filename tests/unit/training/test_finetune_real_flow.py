@@ -24,8 +24,8 @@ from scenegrasp.config import compose_config
 from scenegrasp.nocs.frame import NocsInstance
 from scenegrasp.nocs.io import write_frame
 from scenegrasp.nocs.root import REAL_INTRINSICS, NocsRoot
+from scenegrasp.objects.breakage import break_mesh
 from scenegrasp.objects.categories import ID_TO_CATEGORY
-from scenegrasp.objects.repair_bench import break_mesh
 from scenegrasp.training.train_scene import train_scenegrasp
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")

@@ -261,12 +261,10 @@ class SceneGraspNetConfig:
     def fast(cls, **overrides: Any) -> SceneGraspNetConfig:
         """Real-time CPU design: 2.2 GFLOP at 640x480 (the paper layout: 15.5).
 
-        Narrow stems (RGB 16 + depth 8 channels, no refinement block), a ResNet-18-style
-        BasicBlock trunk [1, 1, 2, 1] of widths 16/32/64/128 (plain 3x3 convs: on CPU they ran
-        faster per FLOP than depthwise-separable ones), FPN 32, and two shared head groups (one
-        stride-4 merge of width 16 for heatmap + segmentation + depth, one stride-8 merge of
-        width 32 for embedding + pose). The embedding starts at each class's mean code
-        (``embedding_start="class_mean"``: Chamfer 1.82 against 2.42 cm in the 500-scene recipe).
+        Narrow stems (RGB 16 + depth 8, no refinement block), a ResNet-18-style BasicBlock trunk
+        [1, 1, 2, 1] of widths 16/32/64/128 (plain 3x3 convs ran faster per FLOP on CPU than
+        depthwise-separable ones), FPN 32, two shared head groups (stride 4, width 16: heatmap,
+        segmentation, depth; stride 8, width 32: embedding, pose); class-mean embedding start.
         """
         fast = cls(
             rgb_stem_channels=16,
