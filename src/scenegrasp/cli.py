@@ -81,7 +81,7 @@ class Command:
 
 COMMANDS: tuple[Command, ...] = (
     Command("generate", "objects", "generate_objects",
-            "scenegrasp.objects.dataset_gen:generate_object_set",
+            "scenegrasp.tasks.generate_objects:generate_object_set",
             "procedural objects of the six NOCS categories with dense grasp labels"),
     Command("generate", "scenes", "generate_scenes",
             "scenegrasp.scenes.generate:run_generate_scenes",

@@ -40,10 +40,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 
 #: (importing module, imported module): today's imports against the flow (issue 18 removes them).
-KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset({
-    ("objects.dataset_gen", "grasps.labeller"),
-    ("objects.dataset_gen", "vis.object_grid"),
-})  # fmt: skip
+KNOWN_AGAINST_THE_FLOW: frozenset[tuple[str, str]] = frozenset()
 
 #: Module import cycles allowed (sorted tuples of module names): none.
 KNOWN_CYCLES: frozenset[tuple[str, ...]] = frozenset()
@@ -205,6 +202,7 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
 
 #: Old module -> where it moved; the old path must keep every name of the new one.
 MOVED = {
+    "scenegrasp.objects.dataset_gen": "scenegrasp.tasks.generate_objects",
     "scenegrasp.objects.repair_bench": "scenegrasp.tasks.bench_repair",
     "scenegrasp.training.retest": "scenegrasp.tasks.retest",
     "scenegrasp.models.scene_net.nocs_fit": "scenegrasp.encoding.nocs_fit",
@@ -247,7 +245,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "models/shape_grasp_module.py": 560,
     "nocs/io.py": 756,
     "nocs/root.py": 556,
-    "objects/dataset_gen.py": 982,
     "objects/mesh_io.py": 728,
     "objects/procedural/_shapes.py": 526,
     "predictions.py": 681,

@@ -22,10 +22,11 @@ from scenegrasp.config import (
     config_dir,
 )
 from scenegrasp.grasps import tasks as grasp_tasks
-from scenegrasp.objects import dataset_gen
 from scenegrasp.objects.canonical import canonicalize
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.grasp_labels import GraspLabels
+from scenegrasp.tasks import generate_objects as dataset_gen
+from scenegrasp.tasks.generate_objects import job as objects_job
 from scenegrasp.utils.bench import BenchRecord
 from scenegrasp.utils.io import atomic_path
 
@@ -262,7 +263,7 @@ FAKE = dataset_gen.Backend(_fake_generate, _fake_parameters, _fake_write, lambda
 
 
 def test_generate_objects_run_writes_configs_next_to_outputs(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset_gen, "default_backend", lambda: FAKE)
+    monkeypatch.setattr(objects_job, "default_backend", lambda: FAKE)
     argv = ["generate", "objects", "objects=tiny", "workers=0", "preview.enabled=false"]
     assert cli.main(argv) == 0
     out = tmp_path / "data" / "generated" / "objects" / "tiny"
@@ -276,7 +277,7 @@ def test_generate_objects_run_writes_configs_next_to_outputs(tmp_path, monkeypat
 
 
 def test_multirun_jobs_get_their_own_folders(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset_gen, "default_backend", lambda: FAKE)
+    monkeypatch.setattr(objects_job, "default_backend", lambda: FAKE)
     argv = [
         "generate", "objects", "objects=tiny", "workers=0", "preview.enabled=false",
         "-m", "objects.base_seed=0,1", "out_dir=${hydra:runtime.output_dir}/objects",

@@ -18,7 +18,8 @@ import trimesh
 from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.objects.canonical import MeshError, canonicalize
 from scenegrasp.objects.categories import get_category
-from scenegrasp.objects.dataset_gen import (
+from scenegrasp.objects.grasp_labels import GraspLabels
+from scenegrasp.tasks.generate_objects import (
     BUILD_RETRIES,
     MANIFEST_NAME,
     Backend,
@@ -28,7 +29,6 @@ from scenegrasp.objects.dataset_gen import (
     instance_seed,
     plan_instances,
 )
-from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.utils.io import atomic_path
 
 FAIL_ENV = "SCENEGRASP_TEST_FAIL_SEEDS"

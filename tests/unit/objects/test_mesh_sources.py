@@ -13,13 +13,13 @@ from test_dataset_gen import FAKE  # the fake labeller (pytest puts this folder 
 
 from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.objects.categories import get_category
-from scenegrasp.objects.dataset_gen import (
+from scenegrasp.objects.mesh_sources import find_mesh_entries
+from scenegrasp.tasks.generate_objects import (
     DatasetGenerationError,
     generate_object_set,
     hashed_config,
     plan_instances,
 )
-from scenegrasp.objects.mesh_sources import find_mesh_entries
 
 
 def _box(path: Path, extents=(0.1, 0.2, 0.1)) -> Path:

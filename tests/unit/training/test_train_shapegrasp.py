@@ -30,7 +30,7 @@ from scenegrasp.models.shape_grasp_module import (
     load_shapegrasp_weights,
     model_config_differences,
 )
-from scenegrasp.objects.dataset_gen import generate_object_set
+from scenegrasp.tasks.generate_objects import generate_object_set
 from scenegrasp.training.train import config_differences, resolve_ckpt_path, train_shapegrasp
 from scenegrasp.utils.io import stable_hash
 
