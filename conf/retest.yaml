@@ -3,7 +3,7 @@
 #   scenegrasp retest run_dir=outputs/train_shapegrasp/runs/<time>
 #   scenegrasp retest run_dir=<run> checkpoint=last
 #   scenegrasp retest run_dir=<run> "overrides=['data.test_split=val','data.val_split=null']"
-# See scenegrasp/training/retest.py.
+# See scenegrasp/tasks/retest.py.
 defaults:
   - _self_
   - paths: default
