@@ -236,7 +236,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "cli.py": 686,
     "data/scene_data.py": 673,
     "data/scene_targets.py": 580,
-    "grasps/physics.py": 978,
     "inference/predictor.py": 709,
     "losses/shape_grasp.py": 609,
     "metrics/pose_map.py": 552,

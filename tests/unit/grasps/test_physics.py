@@ -9,7 +9,6 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from scenegrasp.grasps import physics
 from scenegrasp.grasps.physics import (
     GraspOutcome,
     GraspResult,
@@ -19,6 +18,7 @@ from scenegrasp.grasps.physics import (
     check_grasps_parallel,
     check_labels,
     convex_decomposition,
+    decomposition,
     hand_urdf,
 )
 from scenegrasp.gripper import PandaGripper, grasp_pose
@@ -153,19 +153,19 @@ def test_concave_mesh_uses_vhacd_and_cache(l_shape, tmp_path):
     assert not l_shape.is_convex
     grasp = top_grasp([-0.04, -0.02, 0.0], 0.04, baseline=(0.0, 1.0, 0.0))  # across the arm
     cfg = PhysicsConfig(cache_dir=str(tmp_path))
-    physics._MEMORY_CACHE.clear()
-    before = physics._CACHE_STATS.copy()
+    decomposition._MEMORY_CACHE.clear()
+    before = decomposition._CACHE_STATS.copy()
     with PhysicsGraspChecker(cfg) as ch:
         (o,) = ch.check(l_shape, np.eye(4), grasp, 0.04)
     _assert_held_and_lifted(o, cfg)
-    assert physics._CACHE_STATS["computed"] == before["computed"] + 1
+    assert decomposition._CACHE_STATS["computed"] == before["computed"] + 1
     assert len(list(tmp_path.glob("*.obj"))) == 1
     hulls = convex_decomposition(l_shape, cfg)  # memory hit
-    assert physics._CACHE_STATS["memory"] == before["memory"] + 1
+    assert decomposition._CACHE_STATS["memory"] == before["memory"] + 1
     assert len(hulls) >= 2 and all(h.is_convex for h in hulls)
-    physics._MEMORY_CACHE.clear()
+    decomposition._MEMORY_CACHE.clear()
     again = convex_decomposition(l_shape, cfg)  # disk hit
-    assert physics._CACHE_STATS["disk"] == before["disk"] + 1
+    assert decomposition._CACHE_STATS["disk"] == before["disk"] + 1
     assert np.allclose(sum(h.volume for h in again), sum(h.volume for h in hulls))
 
     # the convex hull fills the L's corner, so the palm now starts inside the "object"
@@ -247,7 +247,7 @@ def test_parallel_matches_serial(box5):
 
 
 def test_best_decomposition_is_the_tighter_one_and_scale_free(l_shape):
-    physics._MEMORY_CACHE.clear()
+    decomposition._MEMORY_CACHE.clear()
     volumes = {
         name: sum(
             h.volume for h in convex_decomposition(l_shape, PhysicsConfig(decomposition=name))
@@ -259,8 +259,8 @@ def test_best_decomposition_is_the_tighter_one_and_scale_free(l_shape):
     for v in volumes.values():
         assert l_shape.volume * 0.95 < v < l_shape.volume * 1.15
     # one decomposition serves every scale: a scaled mesh gets the scaled parts (cache hit)
-    before = physics._CACHE_STATS["memory"]
+    before = decomposition._CACHE_STATS["memory"]
     big = l_shape.copy().apply_scale(3.0)
     parts = convex_decomposition(big, PhysicsConfig(decomposition="best"))
-    assert physics._CACHE_STATS["memory"] == before + 1
+    assert decomposition._CACHE_STATS["memory"] == before + 1
     assert sum(h.volume for h in parts) == pytest.approx(27 * volumes["best"], rel=1e-6)
