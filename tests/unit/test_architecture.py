@@ -242,7 +242,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "models/scene_module.py": 558,
     "models/scene_net/network.py": 634,
     "models/shape_grasp_module.py": 560,
-    "nocs/io.py": 756,
     "nocs/root.py": 556,
     "objects/mesh_io.py": 728,
     "objects/procedural/_shapes.py": 526,

@@ -108,7 +108,7 @@ def test_coord_file_transform(small_frame: NocsFrame, prefix: Path) -> None:
 def test_coord_image_is_the_whole_image_formula_bit_for_bit() -> None:
     """The per-channel, instance-pixels-only conversion equals the straightforward one, also on
     values that round to the 8-bit steps' edges, out of [-0.5, 0.5], NaN and inf."""
-    from scenegrasp.nocs.io import _coord_to_bgr
+    from scenegrasp.nocs.io.write import _coord_to_bgr
 
     rng = np.random.default_rng(0)
     coord = rng.uniform(-0.7, 0.7, size=(40, 50, 3)).astype(np.float32)
