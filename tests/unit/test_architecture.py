@@ -243,7 +243,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "models/scene_net/network.py": 634,
     "models/shape_grasp_module.py": 560,
     "nocs/root.py": 556,
-    "objects/mesh_io.py": 728,
     "objects/procedural/_shapes.py": 526,
     "predictions.py": 681,
     "training/tracking.py": 575,

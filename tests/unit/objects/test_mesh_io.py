@@ -564,7 +564,7 @@ def test_write_failure_leaves_no_partial_file(tmp_path: Path, monkeypatch) -> No
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr("scenegrasp.objects.mesh_io.os.replace", boom)
+    monkeypatch.setattr("scenegrasp.objects.mesh_io.obj_models.os.replace", boom)
     with pytest.raises(OSError, match="disk full"):
         write_obj_models_model(root, "train", MUG, "m", make_box((1, 1, 1)))
     folder = root / "train" / MUG / "m"
