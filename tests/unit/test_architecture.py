@@ -233,7 +233,6 @@ MAX_MODULE_LINES = 500
 
 #: Modules over the limit today, with their size: each may only shrink (issue 18 splits them).
 KNOWN_OVERSIZED: dict[str, int] = {
-    "data/scene_data.py": 673,
     "data/scene_targets.py": 580,
     "inference/predictor.py": 709,
     "losses/shape_grasp.py": 609,

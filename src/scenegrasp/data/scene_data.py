@@ -55,24 +55,23 @@ import dataclasses
 import difflib
 import functools
 import inspect
-import json
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
-import cv2
 import lightning.pytorch as pl
 import numpy as np
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch.utils.data import Dataset
 
+from scenegrasp.data.scene_augment import AugmentConfig, jitter_color
+from scenegrasp.data.scene_embeddings import load_embeddings, load_embeddings_meta, save_embeddings
 from scenegrasp.data.scene_targets import SceneTargetConfig, SceneTargets, make_scene_targets
 from scenegrasp.data.shape_grasp import SplitLoaders
 from scenegrasp.nocs.frame import NocsFrame
 from scenegrasp.nocs.virtual_camera import ResampledFrames, camera_matrix
-from scenegrasp.utils.io import atomic_path
 
 __all__ = [
     "AugmentConfig",
@@ -87,8 +86,6 @@ __all__ = [
 
 # Bits of the seed sequence that tell the colour and depth-noise draws apart (stage 1 uses 0, 1).
 _COLOR_STREAM, _DEPTH_STREAM = 2, 3
-_DEPTH_NOISE_INPUTS = ("clean", "observed")
-_EMBEDDINGS_HINT = "write it with save_embeddings (the stage-1 encoder over the object set)"
 
 DepthNoise = Callable[..., np.ndarray]
 _Config = TypeVar("_Config")
@@ -100,106 +97,6 @@ class FrameSource(Protocol):
     def __len__(self) -> int: ...
 
     def __getitem__(self, index: int) -> NocsFrame: ...
-
-
-# --------------------------------------------------------------------------------------------
-# Augmentation
-# --------------------------------------------------------------------------------------------
-
-
-def _range(name: str, value: Any, lo: float, hi: float) -> tuple[float, float]:
-    pair = tuple(float(v) for v in value)
-    if len(pair) != 2 or not lo <= pair[0] <= pair[1] <= hi:
-        raise ValueError(
-            f"augment.{name} must be a range [low, high] with {lo} <= low <= high <= {hi}, "
-            f"got {value!r}"
-        )
-    return pair[0], pair[1]
-
-
-def _probability(name: str, value: float) -> float:
-    if not 0.0 <= value <= 1.0:
-        raise ValueError(f"augment.{name} must be in [0, 1], got {value!r}")
-    return float(value)
-
-
-@dataclasses.dataclass
-class AugmentConfig:
-    """Input augmentation of the training split (targets are never changed).
-
-    Attributes:
-        enabled: switch the whole augmentation off with ``False``.
-        color_probability: chance per item of a colour jitter.
-        brightness: range of the factor the image is multiplied by.
-        contrast: range of the factor that scales the image about its mean grey.
-        saturation: range of the factor that scales the image about its per-pixel grey.
-        hue: range of the hue shift, in turns (0.5 = half the colour wheel).
-        depth_noise_probability: chance per item of a fresh depth-noise draw (when the
-            dataset has a depth-noise model; without one there is no depth noise).
-        depth_noise_input: ``"clean"``: noise the frame's clean depth (frames without one keep
-            their observed depth); ``"observed"``: noise the observed depth.
-
-    Each jitter factor is drawn uniformly from its range; a range ``[1, 1]`` (``[0, 0]`` for
-    the hue) leaves that property alone.
-    """
-
-    enabled: bool = True
-    color_probability: float = 1.0
-    brightness: tuple[float, float] = (0.8, 1.2)
-    contrast: tuple[float, float] = (0.8, 1.2)
-    saturation: tuple[float, float] = (0.8, 1.2)
-    hue: tuple[float, float] = (-0.05, 0.05)
-    depth_noise_probability: float = 1.0
-    depth_noise_input: str = "clean"
-
-    def __post_init__(self) -> None:
-        self.brightness = _range("brightness", self.brightness, 0.0, float("inf"))
-        self.contrast = _range("contrast", self.contrast, 0.0, float("inf"))
-        self.saturation = _range("saturation", self.saturation, 0.0, float("inf"))
-        self.hue = _range("hue", self.hue, -0.5, 0.5)
-        self.color_probability = _probability("color_probability", self.color_probability)
-        self.depth_noise_probability = _probability(
-            "depth_noise_probability", self.depth_noise_probability
-        )
-        if self.depth_noise_input not in _DEPTH_NOISE_INPUTS:
-            raise ValueError(
-                f"augment.depth_noise_input must be one of {_DEPTH_NOISE_INPUTS}, "
-                f"got {self.depth_noise_input!r}"
-            )
-
-
-def _grey(rgb: np.ndarray) -> np.ndarray:
-    """(H, W, 3) -> (H, W, 1) luma (ITU-R 601 weights)."""
-    return (rgb @ np.array([0.299, 0.587, 0.114], dtype=np.float32))[..., None]
-
-
-def jitter_color(rgb: np.ndarray, rng: np.random.Generator, config: AugmentConfig) -> np.ndarray:
-    """Brightness, contrast, saturation and hue jitter, in that order, each clipped to [0, 1].
-
-    Args:
-        rgb: (H, W, 3) float32 in [0, 1].
-        rng: draws the four factors (always four draws, whatever the ranges).
-        config: the ranges.
-
-    Returns:
-        (H, W, 3) float32 in [0, 1]; the input itself when every drawn factor is neutral.
-    """
-    b, c, s = (rng.uniform(*r) for r in (config.brightness, config.contrast, config.saturation))
-    hue = rng.uniform(*config.hue)
-    out = rgb
-    if b != 1.0:
-        out = np.clip(out * np.float32(b), 0.0, 1.0)
-    if c != 1.0:
-        mean = _grey(out).mean()
-        out = np.clip((out - mean) * np.float32(c) + mean, 0.0, 1.0)
-    if s != 1.0:
-        grey = _grey(out)
-        out = np.clip((out - grey) * np.float32(s) + grey, 0.0, 1.0)
-    if hue != 0.0:
-        hsv = cv2.cvtColor(np.ascontiguousarray(out, dtype=np.float32), cv2.COLOR_RGB2HSV)
-        hsv[..., 0] = np.mod(hsv[..., 0] + np.float32(360.0 * hue), 360.0)
-        out = np.clip(cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB), 0.0, 1.0)
-    return out.astype(np.float32, copy=False)
 
 
 # --------------------------------------------------------------------------------------------
@@ -367,112 +264,6 @@ class SceneTargetDataset(Dataset):
         item["intrinsics"] = torch.from_numpy(frame.intrinsics.astype(np.float32))
         item["frame_id"] = frame.frame_id
         return item
-
-
-# --------------------------------------------------------------------------------------------
-# Embeddings file
-# --------------------------------------------------------------------------------------------
-
-
-def _check_embeddings(mapping: Mapping[str, Any], where: str) -> dict[str, np.ndarray]:
-    if not mapping:
-        raise ValueError(f"{where}: no embeddings")
-    out: dict[str, np.ndarray] = {}
-    dims: set[tuple[int, ...]] = set()
-    for model_id, vector in mapping.items():
-        if not isinstance(model_id, str) or not model_id:
-            raise ValueError(f"{where}: model ids must be non-empty strings, got {model_id!r}")
-        array = np.asarray(vector, dtype=np.float32)
-        if array.ndim != 1 or array.size == 0:
-            raise ValueError(
-                f"{where}: embedding of {model_id!r} has shape {array.shape}, not (E,)"
-            )
-        if not np.all(np.isfinite(array)):
-            raise ValueError(f"{where}: embedding of {model_id!r} is not finite")
-        dims.add(array.shape)
-        out[model_id] = array
-    if len(dims) > 1:
-        raise ValueError(f"{where}: embeddings of different lengths {sorted(d[0] for d in dims)}")
-    return out
-
-
-def save_embeddings(
-    path: str | os.PathLike[str],
-    mapping: Mapping[str, np.ndarray],
-    meta: Mapping[str, Any] | None = None,
-) -> Path:
-    """Write ``model_id -> (E,) embedding`` to an ``.npz`` atomically; returns ``path``.
-
-    The file holds ``model_ids`` (N,) str, ``embeddings`` (N, E) float32 (sorted by model id)
-    and ``meta``, a JSON string (e.g. the encoder checkpoint the vectors come from).
-
-    Raises:
-        ValueError: empty mapping, vectors of different lengths or non-finite values, a meta
-            that is not JSON-serialisable (nothing is written then).
-    """
-    path = Path(path)
-    checked = _check_embeddings(mapping, f"embeddings for {path}")
-    try:
-        meta_json = json.dumps(dict(meta or {}), sort_keys=True, allow_nan=False)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"embeddings for {path}: meta is not JSON-serialisable: {err}") from err
-    ids = sorted(checked)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(
-            fh,
-            model_ids=np.array(ids, dtype=np.str_),
-            embeddings=np.stack([checked[i] for i in ids]),
-            meta=np.array(meta_json),
-        )
-    return path
-
-
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
-        raise FileNotFoundError(f"embeddings file {path} not found; {_EMBEDDINGS_HINT}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError) as err:
-        raise ValueError(f"embeddings file {path} is not a readable .npz: {err}") from err
-
-
-def load_embeddings(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """``model_id -> (E,) float32 embedding`` from a :func:`save_embeddings` file.
-
-    Raises:
-        FileNotFoundError: no such file.
-        ValueError: not an npz, keys missing, shapes inconsistent, duplicate or empty model ids,
-            non-finite values (the message names the file).
-    """
-    path = Path(path)
-    data = _read_npz(path)
-    missing = {"model_ids", "embeddings"} - set(data)
-    if missing:
-        raise ValueError(f"embeddings file {path} lacks {sorted(missing)}; {_EMBEDDINGS_HINT}")
-    ids, vectors = data["model_ids"], data["embeddings"]
-    if ids.ndim != 1 or vectors.ndim != 2 or len(ids) != len(vectors):
-        raise ValueError(
-            f"embeddings file {path}: model_ids {ids.shape} and embeddings {vectors.shape} do "
-            "not match (want (N,) and (N, E))"
-        )
-    names = [str(i) for i in ids]
-    if len(set(names)) != len(names):
-        dupes = sorted({n for n in names if names.count(n) > 1})
-        raise ValueError(f"embeddings file {path}: duplicate model ids {dupes[:5]}")
-    return _check_embeddings(dict(zip(names, vectors)), f"embeddings file {path}")
-
-
-def load_embeddings_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The ``meta`` dict stored by :func:`save_embeddings` (empty when the file has none)."""
-    path = Path(path)
-    data = _read_npz(path)
-    if "meta" not in data:
-        return {}
-    try:
-        return dict(json.loads(str(data["meta"])))
-    except (ValueError, TypeError) as err:
-        raise ValueError(f"embeddings file {path}: meta is not a JSON object: {err}") from err
 
 
 # --------------------------------------------------------------------------------------------

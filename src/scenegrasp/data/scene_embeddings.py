@@ -1,0 +1,118 @@
+"""The stage-1 embeddings of a scene root's objects: ``<root>/embeddings.npz``, written and read with checks."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scenegrasp.utils.io import atomic_path
+
+__all__ = ["load_embeddings", "load_embeddings_meta", "save_embeddings"]
+
+_EMBEDDINGS_HINT = "write it with save_embeddings (the stage-1 encoder over the object set)"
+
+
+def _check_embeddings(mapping: Mapping[str, Any], where: str) -> dict[str, np.ndarray]:
+    if not mapping:
+        raise ValueError(f"{where}: no embeddings")
+    out: dict[str, np.ndarray] = {}
+    dims: set[tuple[int, ...]] = set()
+    for model_id, vector in mapping.items():
+        if not isinstance(model_id, str) or not model_id:
+            raise ValueError(f"{where}: model ids must be non-empty strings, got {model_id!r}")
+        array = np.asarray(vector, dtype=np.float32)
+        if array.ndim != 1 or array.size == 0:
+            raise ValueError(
+                f"{where}: embedding of {model_id!r} has shape {array.shape}, not (E,)"
+            )
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{where}: embedding of {model_id!r} is not finite")
+        dims.add(array.shape)
+        out[model_id] = array
+    if len(dims) > 1:
+        raise ValueError(f"{where}: embeddings of different lengths {sorted(d[0] for d in dims)}")
+    return out
+
+
+def save_embeddings(
+    path: str | os.PathLike[str],
+    mapping: Mapping[str, np.ndarray],
+    meta: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write ``model_id -> (E,) embedding`` to an ``.npz`` atomically; returns ``path``.
+
+    The file holds ``model_ids`` (N,) str, ``embeddings`` (N, E) float32 (sorted by model id)
+    and ``meta``, a JSON string (e.g. the encoder checkpoint the vectors come from).
+
+    Raises:
+        ValueError: empty mapping, vectors of different lengths or non-finite values, a meta
+            that is not JSON-serialisable (nothing is written then).
+    """
+    path = Path(path)
+    checked = _check_embeddings(mapping, f"embeddings for {path}")
+    try:
+        meta_json = json.dumps(dict(meta or {}), sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"embeddings for {path}: meta is not JSON-serialisable: {err}") from err
+    ids = sorted(checked)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(
+            fh,
+            model_ids=np.array(ids, dtype=np.str_),
+            embeddings=np.stack([checked[i] for i in ids]),
+            meta=np.array(meta_json),
+        )
+    return path
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise FileNotFoundError(f"embeddings file {path} not found; {_EMBEDDINGS_HINT}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as err:
+        raise ValueError(f"embeddings file {path} is not a readable .npz: {err}") from err
+
+
+def load_embeddings(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """``model_id -> (E,) float32 embedding`` from a :func:`save_embeddings` file.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not an npz, keys missing, shapes inconsistent, duplicate or empty model ids,
+            non-finite values (the message names the file).
+    """
+    path = Path(path)
+    data = _read_npz(path)
+    missing = {"model_ids", "embeddings"} - set(data)
+    if missing:
+        raise ValueError(f"embeddings file {path} lacks {sorted(missing)}; {_EMBEDDINGS_HINT}")
+    ids, vectors = data["model_ids"], data["embeddings"]
+    if ids.ndim != 1 or vectors.ndim != 2 or len(ids) != len(vectors):
+        raise ValueError(
+            f"embeddings file {path}: model_ids {ids.shape} and embeddings {vectors.shape} do "
+            "not match (want (N,) and (N, E))"
+        )
+    names = [str(i) for i in ids]
+    if len(set(names)) != len(names):
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"embeddings file {path}: duplicate model ids {dupes[:5]}")
+    return _check_embeddings(dict(zip(names, vectors)), f"embeddings file {path}")
+
+
+def load_embeddings_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The ``meta`` dict stored by :func:`save_embeddings` (empty when the file has none)."""
+    path = Path(path)
+    data = _read_npz(path)
+    if "meta" not in data:
+        return {}
+    try:
+        return dict(json.loads(str(data["meta"])))
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"embeddings file {path}: meta is not a JSON object: {err}") from err
