@@ -86,7 +86,7 @@ def stage1_frame(frame: NocsFrame, stage1: Stage1InScene, min_visible_pixels: in
     Raises:
         ConfigError: an object's model has no embedding (the file was made for another root).
     """
-    from scenegrasp.inference.predictor import canonical_box_size
+    from scenegrasp.inference.results import canonical_box_size
 
     gts = evaluated_instances(frame, min_visible_pixels)
     if not gts:

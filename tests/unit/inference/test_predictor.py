@@ -261,7 +261,7 @@ def test_predict_a_whole_split_then_evaluate_it(checkpoints, tmp_path):
 
 
 def test_canonical_box_size_keeps_proportions_at_unit_diagonal():
-    from scenegrasp.inference.predictor import canonical_box_size
+    from scenegrasp.inference.results import canonical_box_size
 
     rng = np.random.default_rng(0)
     points = rng.uniform(-1, 1, (500, 3)) * np.array([0.3, 0.2, 0.1])
