@@ -237,7 +237,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "losses/shape_grasp.py": 609,
     "metrics/pose_map.py": 552,
     "models/scene_module.py": 558,
-    "models/scene_net/network.py": 634,
     "models/shape_grasp_module.py": 560,
     "nocs/root.py": 556,
     "objects/procedural/_shapes.py": 526,
