@@ -49,19 +49,14 @@ from scenegrasp.losses.scene import SceneLossConfig, scene_loss
 from scenegrasp.metrics.pose_map import GTFrame, GTObject
 from scenegrasp.metrics.pose_metric import PoseMAP, scalar_metrics
 from scenegrasp.metrics.scene_diagnostics import SceneDiagnostics
+from scenegrasp.models.module_base import build_optimizers, factory_spec, log_scalar, plain_value
 from scenegrasp.models.scene_net.decode import Detections, decode_batch
 from scenegrasp.models.scene_net.network import (
     SceneGraspNet,
     SceneGraspNetConfig,
     add_embedding_mean,
 )
-from scenegrasp.models.shape_grasp_module import (
-    CHECKPOINT_KEY,
-    _factory_spec,
-    _plain,
-    _scalar,
-    build_optimizers,
-)
+from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
 from scenegrasp.predictions import FramePrediction, PredictedObject
 from scenegrasp.utils.checkpoint_io import (
     SCENE_KIND,
@@ -242,13 +237,13 @@ class SceneGraspModule(pl.LightningModule):
         self.loss_config = dataclass_from_config(SceneLossConfig, loss_config, "loss")
         self.save_hyperparameters(
             {
-                "net_config": _plain(self.model_config),
-                "loss_config": _plain(self.loss_config),
-                "optimizer": _factory_spec(optimizer, "optimizer") or dict(DEFAULT_OPTIMIZER),
-                "scheduler": _factory_spec(scheduler, "scheduler"),
+                "net_config": plain_value(self.model_config),
+                "loss_config": plain_value(self.loss_config),
+                "optimizer": factory_spec(optimizer, "optimizer") or dict(DEFAULT_OPTIMIZER),
+                "scheduler": factory_spec(scheduler, "scheduler"),
                 "scheduler_interval": scheduler_interval,
                 "val_pose_map": bool(val_pose_map),
-                "decode": _plain(decode) if decode is not None else {},
+                "decode": plain_value(decode) if decode is not None else {},
                 "shape_checkpoint": None if shape_checkpoint is None else str(shape_checkpoint),
             }
         )
@@ -285,18 +280,18 @@ class SceneGraspModule(pl.LightningModule):
         _, terms = self._loss(batch)
         n = int(batch["rgb"].shape[0])
         # averaged over DDP processes (one reduction per step): the logged loss is the run's
-        self.log("train/loss", _scalar(terms["loss"]), prog_bar=True, on_step=True,
+        self.log("train/loss", log_scalar(terms["loss"]), prog_bar=True, on_step=True,
                  on_epoch=False, batch_size=n, sync_dist=True)  # fmt: skip
-        self.log_dict({f"train/{k}": _scalar(v) for k, v in terms.items() if k != "loss"},
+        self.log_dict({f"train/{k}": log_scalar(v) for k, v in terms.items() if k != "loss"},
                       on_step=True, on_epoch=False, batch_size=n)  # fmt: skip
         return terms["loss"]
 
     def _eval_step(self, batch: Mapping[str, Any], split: str) -> None:
         outputs, terms = self._loss(batch)
         n = int(batch["rgb"].shape[0])
-        self.log(f"{split}/loss", _scalar(terms["loss"]), on_step=False, on_epoch=True,
+        self.log(f"{split}/loss", log_scalar(terms["loss"]), on_step=False, on_epoch=True,
                  prog_bar=split == "val", batch_size=n, sync_dist=True)  # fmt: skip
-        self.log_dict({f"{split}/{k}": _scalar(v) for k, v in terms.items() if k != "loss"},
+        self.log_dict({f"{split}/{k}": log_scalar(v) for k, v in terms.items() if k != "loss"},
                       on_step=False, on_epoch=True, batch_size=n, sync_dist=True)  # fmt: skip
         detached = {k: v.detach() for k, v in outputs.items()}
         anchor = self.net.pose_decoding(batch["depth"], batch["intrinsics"])
@@ -400,7 +395,7 @@ class SceneGraspModule(pl.LightningModule):
             "format_version": CHECKPOINT_FORMAT_VERSION,
             "scenegrasp_version": scenegrasp.__version__,
             "kind": SCENE_KIND,
-            "model_config": _plain(self.model_config),
+            "model_config": plain_value(self.model_config),
             "run_config": self.run_config,
             "train_camera": self.train_camera,
         }

@@ -35,13 +35,11 @@ metrics move with it.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import lightning.pytorch as pl
-from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 
 import scenegrasp
@@ -49,6 +47,7 @@ from scenegrasp.config import dataclass_from_config
 from scenegrasp.losses.shape_grasp import ShapeGraspLossConfig, shape_grasp_loss
 from scenegrasp.metrics.grasp_prior import CategoryScalePrior
 from scenegrasp.metrics.shape_grasp import ShapeGraspMetric
+from scenegrasp.models.module_base import build_optimizers, factory_spec, log_scalar, plain_value
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
 from scenegrasp.utils.checkpoint_io import (
     CHECKPOINT_KEY,
@@ -86,81 +85,6 @@ SPLITS = ("train", "val", "test")
 # --------------------------------------------------------------------------------------------
 # Plain containers
 # --------------------------------------------------------------------------------------------
-
-
-def _plain(value: Any) -> Any:
-    """``value`` as plain JSON/YAML-able containers: DictConfig, dataclasses and tuples unfolded."""
-    if isinstance(value, (DictConfig, ListConfig)):
-        value = OmegaConf.to_container(value, resolve=True)
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise TypeError(f"not a plain config value: {value!r} ({type(value).__name__})")
-
-
-def _qualname(obj: Any) -> str:
-    return f"{obj.__module__}.{obj.__qualname__}"
-
-
-def _factory_spec(spec: Any, what: str) -> dict[str, Any] | None:
-    """An optimiser/scheduler spec as a plain ``{"_target_": ..., **kwargs}`` mapping.
-
-    Accepts such a mapping (a DictConfig too), ``None``, or a ``functools.partial`` of a class
-    or function with plain keyword arguments (what ``hydra.utils.instantiate`` makes from
-    ``_partial_: true``): it is stored as the equivalent mapping, so that hyper-parameters stay
-    plain.
-    """
-    if spec is None:
-        return None
-    if isinstance(spec, functools.partial):
-        if spec.args:
-            raise ValueError(f"{what}: a partial with positional arguments cannot be saved")
-        spec = {"_target_": _qualname(spec.func), **spec.keywords}
-    elif callable(spec) and not isinstance(spec, Mapping):
-        spec = {"_target_": _qualname(spec)}
-    try:
-        plain = _plain(spec)
-    except TypeError as exc:
-        raise ValueError(f"{what} must be a mapping of plain values: {exc}") from exc
-    if not isinstance(plain, dict) or not isinstance(plain.get("_target_"), str):
-        raise ValueError(
-            f"{what} must be a mapping with a '_target_' (e.g. {{'_target_': "
-            f"'torch.optim.Adam', 'lr': 1e-4}}), got {spec!r}"
-        )
-    plain.pop("_partial_", None)
-    return plain
-
-
-def _build(spec: Mapping[str, Any], first: Any) -> Any:
-    """Call ``spec['_target_']`` with ``first`` and the rest of ``spec`` as keyword arguments."""
-    from hydra.utils import get_object
-
-    kwargs = {k: v for k, v in spec.items() if k != "_target_"}
-    return get_object(spec["_target_"])(first, **kwargs)
-
-
-def build_optimizers(params: Iterable[Any], optimizer: Mapping[str, Any],
-                     scheduler: Mapping[str, Any] | None, interval: str) -> Any:  # fmt: skip
-    """What ``configure_optimizers`` returns for plain ``_target_`` specs: the optimiser alone,
-    or with its LR scheduler stepping every ``interval`` (``"epoch"`` | ``"step"``), logged as
-    ``train/lr``."""
-    built = _build(optimizer, params)
-    if scheduler is None:
-        return built
-    return {
-        "optimizer": built,
-        "lr_scheduler": {
-            "scheduler": _build(scheduler, built),
-            "interval": interval,
-            "frequency": 1,
-            "name": "train/lr",
-        },
-    }
 
 
 def _model_config(value: ShapeGraspAEConfig | Mapping[str, Any] | None) -> ShapeGraspAEConfig:
@@ -209,13 +133,13 @@ class ShapeGraspModule(pl.LightningModule):
             a, b = getattr(self.model_config, name), getattr(self.loss_config, name)
             if a != b:
                 raise ValueError(f"loss_config.{name}={b!r} differs from model_config.{name}={a!r}")
-        optimizer_spec = _factory_spec(optimizer, "optimizer") or dict(DEFAULT_OPTIMIZER)
-        scheduler_spec = _factory_spec(scheduler, "scheduler")
-        metric_kwargs = _plain(metrics) if metrics is not None else {}
+        optimizer_spec = factory_spec(optimizer, "optimizer") or dict(DEFAULT_OPTIMIZER)
+        scheduler_spec = factory_spec(scheduler, "scheduler")
+        metric_kwargs = plain_value(metrics) if metrics is not None else {}
         self.save_hyperparameters(
             {
-                "model_config": _plain(self.model_config),
-                "loss_config": _plain(self.loss_config),
+                "model_config": plain_value(self.model_config),
+                "loss_config": plain_value(self.loss_config),
                 "optimizer": optimizer_spec,
                 "scheduler": scheduler_spec,
                 "scheduler_interval": scheduler_interval,
@@ -260,10 +184,10 @@ class ShapeGraspModule(pl.LightningModule):
         # train/loss is averaged over the processes (one all-reduce of a scalar per step): under
         # DDP it is the loss of the global batch, as with one process; the other terms are
         # rank 0's share of the batch.
-        self.log("train/loss", _scalar(losses["loss"]), prog_bar=True, on_step=True,
+        self.log("train/loss", log_scalar(losses["loss"]), prog_bar=True, on_step=True,
                  on_epoch=False, batch_size=n, sync_dist=True)  # fmt: skip
         self.log_dict(
-            {f"train/{k}": _scalar(v) for k, v in losses.items() if k != "loss"},
+            {f"train/{k}": log_scalar(v) for k, v in losses.items() if k != "loss"},
             on_step=True,
             on_epoch=False,
             batch_size=n,
@@ -333,12 +257,12 @@ class ShapeGraspModule(pl.LightningModule):
         if not metric.update_called:  # e.g. limit_val_batches=0
             return
         values = metric.compute()  # synced across processes by torchmetrics
-        self.log_dict({f"{split}/{k}": _scalar(v) for k, v in values.items()}, sync_dist=False)
+        self.log_dict({f"{split}/{k}": log_scalar(v) for k, v in values.items()}, sync_dist=False)
         metric.reset()
         prior = self._prior_metrics(split)
         if prior.update_called:
             values = prior.compute()
-            self.log_dict({f"{split}/prior_{k}": _scalar(v) for k, v in values.items()
+            self.log_dict({f"{split}/prior_{k}": log_scalar(v) for k, v in values.items()
                            if k.startswith("gs_")}, sync_dist=False)  # fmt: skip
             prior.reset()
 
@@ -358,15 +282,9 @@ class ShapeGraspModule(pl.LightningModule):
             "format_version": CHECKPOINT_FORMAT_VERSION,
             "scenegrasp_version": scenegrasp.__version__,
             "kind": SHAPE_KIND,
-            "model_config": _plain(self.model_config),
+            "model_config": plain_value(self.model_config),
             "run_config": self.run_config,
         }
-
-
-def _scalar(value: Any) -> Tensor | float:
-    if isinstance(value, Tensor):
-        return value.detach().float().reshape(())
-    return float(value)
 
 
 # --------------------------------------------------------------------------------------------
@@ -393,7 +311,7 @@ def _normalised_fields(config: ShapeGraspAEConfig | Mapping[str, Any]) -> dict[s
         values = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
     else:
         defaults = {f.name: f.default for f in dataclasses.fields(ShapeGraspAEConfig)}
-        values = {**defaults, **_plain(config)}  # fields a checkpoint predates take defaults
+        values = {**defaults, **plain_value(config)}  # fields a checkpoint predates take defaults
 
     def norm(v: Any) -> Any:
         return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
