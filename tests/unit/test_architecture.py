@@ -241,7 +241,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "objects/procedural/_shapes.py": 526,
     "predictions.py": 681,
     "training/tracking.py": 575,
-    "training/train.py": 530,
 }
 
 

@@ -75,7 +75,7 @@ def run_retest(cfg: DictConfig) -> dict[str, Any]:
     import lightning.pytorch as pl
     from hydra.utils import instantiate
 
-    from scenegrasp.training.train import _json_value
+    from scenegrasp.training.engine import _json_value
 
     if cfg.get("run_dir") in (None, "", "???"):
         raise ConfigError("run_dir is required: the training run folder to re-test")

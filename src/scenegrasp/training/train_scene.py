@@ -32,8 +32,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from scenegrasp.config import ConfigError
-from scenegrasp.training.tracking import finish_wandb, log_run_outputs
-from scenegrasp.training.train import (
+from scenegrasp.training.engine import (
     RunSummary,
     _checkpoint_dir,
     build_callbacks,
@@ -44,6 +43,7 @@ from scenegrasp.training.train import (
     raise_config_error,
     resolve_ckpt_path,
 )
+from scenegrasp.training.tracking import finish_wandb, log_run_outputs
 from scenegrasp.utils.io import resolved_container, write_json_atomic, write_resolved_config
 
 log = logging.getLogger(__name__)
