@@ -240,7 +240,6 @@ KNOWN_OVERSIZED: dict[str, int] = {
     "nocs/root.py": 556,
     "objects/procedural/_shapes.py": 526,
     "predictions.py": 681,
-    "training/tracking.py": 575,
 }
 
 

@@ -29,7 +29,7 @@ to predict: ``scenegrasp retest run_dir=<it>`` re-tests it (and a stage-2 run's 
 
 ``track_run=<training run folder>`` also logs the three tables, the two plots and the numeric
 metrics under ``eval/<split>`` to that run's W&B / TensorBoard trackers (those of its saved
-``config.yaml``; :func:`~scenegrasp.training.tracking.log_eval_to_run`). The folder is checked
+``config.yaml``; :func:`~scenegrasp.training.eval_tracking.log_eval_to_run`). The folder is checked
 before anything is evaluated.
 
 Both folders' ``config.yaml`` are read through :func:`~scenegrasp.utils.safe_config.
@@ -117,7 +117,7 @@ def run_eval(cfg: DictConfig) -> Path:
         write_plots,
         write_tables,
     )
-    from scenegrasp.training.tracking import log_eval_to_run, run_logger_config
+    from scenegrasp.training.eval_tracking import log_eval_to_run, run_logger_config
 
     track_run = Path(str(cfg.track_run)) if cfg.get("track_run") else None
     if track_run is not None:

@@ -21,9 +21,9 @@ import pytest
 
 from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.tasks.eval import run_eval
+from scenegrasp.training.eval_tracking import flat_scalars
 from scenegrasp.training.tracking import (
     finish_wandb,
-    flat_scalars,
     read_wandb_history,
     wandb_run_id,
 )
