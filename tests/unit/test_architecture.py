@@ -233,7 +233,6 @@ MAX_MODULE_LINES = 500
 
 #: Modules over the limit today, with their size: each may only shrink (issue 18 splits them).
 KNOWN_OVERSIZED: dict[str, int] = {
-    "data/scene_targets.py": 580,
     "losses/shape_grasp.py": 609,
     "metrics/pose_map.py": 552,
     "models/scene_module.py": 553,

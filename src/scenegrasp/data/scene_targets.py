@@ -1,85 +1,6 @@
 """Stage-2 training targets of one frame (REFERENCE section 5, CenterSnap's layout), in numpy.
 
-:func:`make_scene_targets` turns one :class:`~scenegrasp.nocs.frame.NocsFrame` into what the
-scene network is trained against::
-
-    heatmap        (H, W)        float32  per instance a Gaussian, max over instances
-    segmentation   (H, W)        int64    NOCS class id 0..6 per pixel
-    depth          (H, W)        float32  target depth (m): depth_clean if the frame has one
-    embedding      (E, h, w)     float32  stage-1 embedding of the cell's owner, 0 elsewhere
-    pose           (13, h, w)    float32  R (9, row-major) + t (3, m) + scale (1, m), 0 elsewhere
-    field_mask     (h, w)        bool     cells with an owner (pose targets valid)
-    embedding_mask (h, w)        bool     owned cells whose owner has an embedding
-    field_heatmap  (h, w)        float32  ``heatmap`` at the cells' sample pixels
-    instance_map   (h, w)        int16    owner's row in the instance table, -1 elsewhere
-    instances      InstanceTable          padded ground-truth table of ``max_instances`` rows
-    nocs           (3, H, W)     float32  canonical coordinates of the instances' pixels (NOCS
-                                          map; symmetric ones rotated like their pose target)
-    nocs_mask      (H, W)        bool     pixels of instances with targets and a finite NOCS
-
-with ``h, w = H / stride, W / stride``. Decisions, and why:
-
-* **Which instances get targets.** Classes 1..6 (and distractors, class 0, only with
-  ``include_distractors``) with at least ``min_pixels`` visible mask pixels. Every such instance
-  needs a pose: without one it is a ``ValueError`` naming the frame and the instance
-  (``unposed="error"``, the default), or it gets no targets (``unposed="ignore"``: NOCS lists
-  objects whose pose recovery fails, see :mod:`scenegrasp.nocs.root`). NaN in a used pose is
-  always an error. Instances below ``min_pixels`` are skipped silently, pose or not: no heatmap,
-  fields or table row. Instances a reader marked ``extra["ignored"]`` (categories left out of
-  ``NocsRoot(categories=...)``) are background everywhere, like distractors. Mask ids that no
-  instance claims are background.
-* **Segmentation** labels the pixels of every class-1..6 instance that is not ``ignored``,
-  however small or pose-less (a sliver of a mug is still mug pixels); distractors are class 0
-  always (7 classes).
-* **Heatmap.** Centre = the exact mean (u, v) of the instance's mask pixels (CenterSnap floors
-  it, a half-pixel bias), covariance = ``heatmap_cov_factor`` x the mask pixels' covariance
-  (``np.cov``, unbiased), eigenvalues floored at :data:`MIN_VARIANCE` (1 px^2) so that thin masks
-  stay renderable. Each instance's Gaussian is normalised so that its maximum over the pixel
-  grid is exactly 1 (as the public code does; the detector's threshold then sees a full peak),
-  and the heatmap is the max over instances. The Gaussian is evaluated within 6 marginal
-  standard deviations of its centre and is 0 beyond (there it is below 2e-8).
-* **Stride cells.** Cell ``(i, j)`` covers pixels ``[i s, (i + 1) s) x [j s, (j + 1) s)`` and
-  samples its centre pixel ``(i s + s // 2, j s + s // 2)`` (row, column): inference reads the
-  cell ``(v // s, u // s)`` of a heatmap peak at pixel ``(u, v)``, and the centre pixel is the
-  pixel of the block nearest to every pixel of it (at most ``s / 2`` per axis; the public code's
-  ``[::s, ::s]`` takes the top-left pixel, up to ``s - 1`` away). A majority vote over the block
-  was not chosen: with heatmap ownership there is no mask to vote with, and ties need a rule.
-  ``H`` and ``W`` must be multiples of the stride (``ValueError`` otherwise, not a silent ceil):
-  how the network pads a non-multiple is its own business, and NOCS frames are 640 x 480.
-* **Ownership** (``ownership``). ``"heatmap"`` (default, the public code): a cell belongs to the
-  instance whose Gaussian is highest at its sample pixel, where that value is at least
-  ``field_threshold`` (0.3, the public loss's gate): the fields are defined wherever the loss
-  looks, also where an instance's Gaussian reaches over background or a neighbour. ``"mask"``:
-  a cell belongs to the instance whose mask holds its sample pixel. In both, the cell holding an
-  instance's peak pixel (the argmax of its Gaussian) is its own, whatever the rule says: a small
-  object's Gaussian can fall under the threshold at the cell's sample pixel, and a concave or
-  occluded mask need not contain its own mean, yet inference reads the fields exactly there.
-  When two peaks share a cell, the instance with the higher Gaussian at its sample pixel keeps
-  it. Train the field losses on ``field_mask`` (``embedding_mask`` for the embedding), not on
-  ``field_heatmap > 0.3`` alone: that gate would drop peak cells and, with mask ownership, train
-  zeros on unowned cells.
-* **Symmetric classes** (bottle, bowl, can; mugs whose handle is known to be invisible,
-  ``handle_visible is False``; unknown visibility keeps the mug's pose) have a rotation defined
-  only up to a rotation about their canonical y axis. With ``canonicalize_symmetric`` the target
-  is ``R @ Ry(phi)`` with ``phi`` chosen so that the object's canonical z axis, in the camera
-  frame, points towards the camera as directly as it can: the direction from the object to the
-  camera, ``-t``, lies in the object's y-z plane on the +z side. The choice depends on the y
-  axis and ``t`` only (both visible in the image), so all poses that differ by a rotation about
-  y give the same target, and it is continuous except where the camera looks along the
-  symmetry axis (the object then looks the same from every azimuth anyway); there, and for
-  ``t = 0``, camera -z (then camera x) stands in for ``-t``. The table keeps the original
-  rotation in ``rotation_raw`` for evaluation.
-* **Units.** The public code multiplies the pose and embedding targets by 100; these are not
-  scaled (metres, unit rotations, raw embeddings): the loss weights carry the scale.
-* **Embeddings** map ``model_id`` to the stage-1 encoder's (E,) vector. ``None``: no embedding
-  targets (zeros, ``embedding_valid`` False everywhere). A model missing from the mapping is an
-  error with ``missing_embedding="error"``, a zero vector with ``embedding_valid`` False with
-  ``"zero"``. A vector of the wrong length or with non-finite values is an error.
-* **Instance table.** The instances with targets, in the frame's order, padded to
-  ``max_instances`` rows (more is an error: raise ``max_instances``); padding rows have
-  ``valid`` False, ``inst_id`` and ``class_id`` -1 and zeros elsewhere. ``size`` is NaN where the
-  source has none. The table lists only instances with targets: an evaluation that counts every
-  visible instance (the NOCS protocol) should read the frame's instances instead.
+The targets and the decisions behind them: docs/stage2.md#stage-2-training-targets.
 """
 
 from __future__ import annotations
@@ -90,8 +11,15 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from scenegrasp.data.target_geometry import (
+    MIN_VARIANCE,
+    canonical_symmetric_rotation,
+    cell_centres,
+    is_symmetric,
+    mask_moments,
+    render_gaussian,
+)
 from scenegrasp.nocs.frame import NocsFrame, NocsInstance
-from scenegrasp.objects.categories import ID_TO_CATEGORY, get_category
 
 __all__ = [
     "MIN_VARIANCE",
@@ -108,17 +36,21 @@ __all__ = [
     "render_gaussian",
 ]
 
+
 #: Channels of the pose field: rotation (9, row-major) + translation (3) + scale (1).
 POSE_DIM = 13
+
+
 #: Segmentation classes: background/distractor (0) and the six NOCS categories.
 NUM_CLASSES = 7
-#: Floor of the heatmap covariance's eigenvalues (px^2): a Gaussian narrower than a pixel is not
-#: representable on the pixel grid, and a one-pixel-wide mask has a singular covariance.
-MIN_VARIANCE = 1.0
-_WINDOW_SIGMAS = 6.0
-_MUG_ID = get_category("mug").nocs_id
+
+
 _OWNERSHIPS = ("heatmap", "mask")
+
+
 _MISSING_EMBEDDING = ("error", "zero")
+
+
 _UNPOSED = ("error", "ignore")
 
 
@@ -253,110 +185,6 @@ class SceneTargets:
     frame_id: str = ""
     nocs: np.ndarray | None = None
     nocs_mask: np.ndarray | None = None
-
-
-# --------------------------------------------------------------------------------------------
-# Geometry helpers
-# --------------------------------------------------------------------------------------------
-
-
-def cell_centres(shape: tuple[int, int], stride: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sample pixels of the stride cells of an (H, W) image: rows (H/s,) and columns (W/s,).
-
-    Cell ``(i, j)`` samples pixel ``(rows[i], cols[j]) = (i s + s // 2, j s + s // 2)``.
-    """
-    h, w = shape
-    half = stride // 2
-    return np.arange(h // stride) * stride + half, np.arange(w // stride) * stride + half
-
-
-def mask_moments(us: np.ndarray, vs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean (2,) and unbiased covariance (2, 2) of pixel coordinates, in (u, v) order.
-
-    Args:
-        us: (n,) columns of the pixels; vs: (n,) their rows. One pixel has zero covariance.
-    """
-    coords = np.stack([us, vs]).astype(np.float64)
-    mean = coords.mean(axis=1)
-    cov = np.cov(coords) if coords.shape[1] > 1 else np.zeros((2, 2))
-    return mean, cov
-
-
-def _floor_eigenvalues(cov: np.ndarray, floor: float) -> np.ndarray:
-    values, vectors = np.linalg.eigh(0.5 * (cov + cov.T))
-    values = np.maximum(values, floor)
-    return (vectors * values) @ vectors.T
-
-
-def render_gaussian(
-    mean_uv: np.ndarray, cov: np.ndarray, shape: tuple[int, int]
-) -> tuple[np.ndarray, tuple[int, int]]:
-    """One instance's heatmap: a Gaussian on the pixel grid, maximum over the grid exactly 1.
-
-    Args:
-        mean_uv: (2,) centre (u, v) in pixels.
-        cov: (2, 2) covariance in (u, v) order (eigenvalues floored at :data:`MIN_VARIANCE`).
-        shape: (H, W) of the image.
-
-    Returns:
-        (H, W) float32 heatmap (0 beyond 6 marginal standard deviations) and the (u, v) pixel
-        of its maximum.
-    """
-    h, w = shape
-    cov = _floor_eigenvalues(np.asarray(cov, dtype=np.float64), MIN_VARIANCE)
-    inv = np.linalg.inv(cov)
-    mu_u, mu_v = (float(x) for x in mean_uv)
-    reach_u = _WINDOW_SIGMAS * math.sqrt(cov[0, 0])
-    reach_v = _WINDOW_SIGMAS * math.sqrt(cov[1, 1])
-    u0, u1 = max(0, math.floor(mu_u - reach_u)), min(w, math.ceil(mu_u + reach_u) + 1)
-    v0, v1 = max(0, math.floor(mu_v - reach_v)), min(h, math.ceil(mu_v + reach_v) + 1)
-    du = (np.arange(u0, u1) - mu_u)[None, :]
-    dv = (np.arange(v0, v1) - mu_v)[:, None]
-    maha = inv[0, 0] * du**2 + 2.0 * inv[0, 1] * du * dv + inv[1, 1] * dv**2
-    window = np.exp(-0.5 * (maha - maha.min()))  # the grid's maximum is exactly 1
-    out = np.zeros((h, w), dtype=np.float32)
-    out[v0:v1, u0:u1] = window
-    pv, pu = np.unravel_index(int(np.argmax(window)), window.shape)
-    return out, (u0 + int(pu), v0 + int(pv))
-
-
-def is_symmetric(inst: NocsInstance) -> bool:
-    """Whether the instance's rotation is defined only up to a rotation about its y axis."""
-    if ID_TO_CATEGORY[inst.class_id].symmetric:
-        return True
-    return inst.class_id == _MUG_ID and inst.handle_visible is False
-
-
-def canonical_symmetric_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
-    """The canonical ``R @ Ry(phi)`` of a symmetric object (rule in the module docstring).
-
-    Args:
-        rotation: (3, 3) canonical -> camera rotation.
-        translation: (3,) the object's position in the camera frame (m).
-
-    Returns:
-        (3, 3) float64 rotation with the same y column whose z column is the unit projection of
-        the direction to the camera, ``-t``, onto the plane normal to y.
-    """
-    R = np.asarray(rotation, dtype=np.float64)
-    y = R[:, 1] / np.linalg.norm(R[:, 1])
-    toward = -np.asarray(translation, dtype=np.float64)
-    for candidate in (toward, np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])):
-        norm = np.linalg.norm(candidate)
-        if norm == 0:
-            continue
-        p = candidate / norm
-        p = p - (p @ y) * y
-        if np.linalg.norm(p) > 1e-6:
-            break
-    z = p / np.linalg.norm(p)
-    x = np.cross(y, z)
-    return np.stack([x, y, z], axis=1)
-
-
-# --------------------------------------------------------------------------------------------
-# Targets
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass
