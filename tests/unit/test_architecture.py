@@ -233,10 +233,7 @@ MAX_MODULE_LINES = 500
 
 #: Modules over the limit today, with their size: each may only shrink (issue 18 splits them).
 KNOWN_OVERSIZED: dict[str, int] = {
-    "losses/shape_grasp.py": 609,
-    "metrics/pose_map.py": 552,
     "models/scene_module.py": 553,
-    "nocs/root.py": 556,
     "objects/procedural/_shapes.py": 526,
     "predictions.py": 681,
 }

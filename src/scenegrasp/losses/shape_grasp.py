@@ -1,64 +1,11 @@
 """Stage-1 loss of the scale-based shape-grasp auto-encoder (paper section III-A, REFERENCE 4).
 
-Per sample (one object at one scale), with predicted cloud ``P_hat`` (N points) and labelled cloud
-``P*`` (M points, ``batch["gt_points"]``)::
-
-    L = lambda_shape * mean_b chamfer_b + lambda_grasp * L_grasp
-    L_grasp = lambda_gs * L_gs + lambda_width * L_gw + lambda_6dof * L_6dof
-              + lambda_baseline * L_b
-
-``chamfer`` is the squared-distance bidirectional Chamfer distance of
-:mod:`scenegrasp.losses.chamfer`, against ``gt_points`` (the complete labelled surface; the
-encoder input ``batch["points"]`` may be a different sample of it).
-
-The gate (``gate=True``): the grasp terms of a sample count only while its Chamfer distance is
-below ``theta_chamfer``. Gated-off samples are removed by index selection BEFORE any grasp term
-is computed, so no grasp-loss gradient can reach their predictions (not even a NaN times 0).
-``L_gs``, ``L_gw`` and ``L_6dof`` are each the mean of their per-sample values over the gated-on
-samples for which the term has at least one pair (0, still attached to the graph, when there is
-none). ``gate=False`` is the ablation that trains the grasp heads from the first step.
-
-Label transfer (``nn_theta`` of the paper; ``nn_radius`` is a EUCLIDEAN distance in canonical
-units, the public code compares its squared distances with 1e-2, i.e. the same 0.1): a predicted
-point takes the labels of its nearest GT point if that point is closer than ``nn_radius``, and a
-GT point is paired with its nearest predicted point under the same rule; farther points get no
-label and are left out of every term.
-
-* ``L_gs``: BCE-with-logits in both directions, each the mean over the sample's valid pairs
-  (``top_k=None``, the default) or, as in the paper, of the ``top_k`` largest values (k capped by
-  their number); ``L_gs`` = mean of the two directions (the one that exists when the other has
-  no pair). Top-k BCE miscalibrates: a score constant within an object settles at
-  ``min(N r / k, 0.5)`` instead of the object's positive rate ``r`` (with k = N/4 that is 0.5 for
-  any r >= 1/8), so the paper's choice is kept only as an ablation. ``pos_weight`` optionally
-  weights the positive term of the BCE.
-* ``L_gw`` (width): on the "positive pairs", cross-entropy of ``width_logits`` against the GT bin
-  (optionally weighted per bin). The paper writes BCE between the softmax output and the one-hot
-  target: ``BCE = (CE + sum_{j != y} -log(1 - p_j)) / n_bins``. The two are not equal, but both
-  are minimised exactly at ``p = onehot(y)``, and with a softmax output the extra terms only repeat
-  the push-down of the wrong bins that the normalisation already gives. We implement plain CE on
-  the logits (log-softmax: numerically stable, and the standard loss of a categorical head).
-* ``L_6dof``: on the same positive pairs, the mean L2 distance (metres) between the 5 gripper
-  keypoints of the predicted and the GT grasp, minimised over the GT keypoints and their
-  finger-swapped twin and over the sign of the predicted baseline
-  (:func:`grasp_keypoint_distance` explains the flip).
-
-* ``L_b`` (baseline direction): on the same positive pairs, ``1 - cos(b_hat, b*)``. The keypoint
-  term's minimum over the finger-swapped twin charges a baseline pointing out of the object only
-  ``w`` (the GT width at the pair), a few millimetres on a thin wall, so without ``L_b`` the sign is
-  left unlearned (measured on stage1_cpu: the decoded baseline 32-112 deg from the inward normal
-  per category). ``lambda_baseline = 0`` is the paper's loss.
-
-Positive pairs (``pairing``): ``"pred_to_gt"`` (default) pairs each predicted point with its nearest
-GT point within the radius and keeps the pair if that GT point is a positive (``gt_success = 1``
-and ``gt_width_bin >= 0``). ``"gt_to_pred"`` is what the public code does: each GT positive is
-paired with its nearest predicted point within the radius. (The paper's literal
-``nn(P_hat, P*+)``, nearest *positive* for every predicted point, would hand the labels of a
-positive up to 0.1 away to predicted points that sit on negative surface, so it is not offered.)
+The loss, term by term: docs/stage1.md#the-shape-grasp-loss.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -69,13 +16,23 @@ from torch import Tensor, nn
 from scenegrasp.geometry.grasp_torch import grasp_keypoints, symmetric_control_points
 from scenegrasp.gripper import PandaGripper
 from scenegrasp.losses.chamfer import ChamferTerms, chamfer_terms, gather_points
+from scenegrasp.losses.shape_grasp_inputs import (
+    _GRASP_HEADS,
+    LOSS_BATCH_KEYS,
+    validate_shape_grasp_inputs,
+)
 from scenegrasp.utils.fields import require_bool, require_choice, require_numbers
 
 if TYPE_CHECKING:
     from scenegrasp.models.shape_grasp_ae import ShapeGraspOutput
 
+
 _PAIRINGS = ("pred_to_gt", "gt_to_pred")
+
+
 _GT_CONTACTS = ("gt", "pred")
+
+
 _BOOL_FIELDS = (
     "gate",
     "baseline_sign_invariant",
@@ -174,130 +131,6 @@ class ShapeGraspLossConfig:
         return PandaGripper(d0=self.d0, max_width=self.max_width, n_width_bins=self.n_width_bins)
 
 
-# --------------------------------------------------------------------------------------------
-# Input checks (shared with scenegrasp.metrics.shape_grasp)
-
-# Shape patterns: symbols are bound on first use and must agree afterwards.
-OUTPUT_SPEC: dict[str, tuple[str | int, ...]] = {
-    "points": ("B", "N", 3),
-    "grasp_logit": ("B", "N"),
-    "width_logits": ("B", "N", "K"),
-    "baseline": ("B", "N", 3),
-    "approach": ("B", "N", 3),
-}
-BATCH_SPEC: dict[str, tuple[str | int, ...]] = {
-    "points": ("B", "P", 3),
-    "scale": ("B",),
-    "category": ("B",),
-    "gt_points": ("B", "M", 3),
-    "gt_success": ("B", "M"),
-    "gt_approach": ("B", "M", 3),
-    "gt_baseline": ("B", "M", 3),
-    "gt_width": ("B", "M"),
-    "gt_width_bin": ("B", "M"),
-}
-_INTEGER_KEYS = ("category", "gt_width_bin")
-LOSS_BATCH_KEYS = (
-    "scale",
-    "gt_points",
-    "gt_success",
-    "gt_approach",
-    "gt_baseline",
-    "gt_width",
-    "gt_width_bin",
-)
-_GRASP_HEADS = ("grasp_logit", "width_logits", "approach", "baseline")
-
-
-def _check_shape(name: str, t: Any, pattern: tuple[str | int, ...], dims: dict[str, int]) -> None:
-    if not isinstance(t, Tensor):
-        raise ValueError(f"{name} must be a torch.Tensor, got {type(t).__name__}")
-    shown = "(" + ", ".join(str(p) for p in pattern) + ("," if len(pattern) == 1 else "") + ")"
-    if t.ndim != len(pattern):
-        raise ValueError(f"{name} must have shape {shown}, got {tuple(t.shape)}")
-    for size, sym in zip(t.shape, pattern):
-        if isinstance(sym, int):
-            ok = size == sym
-        else:
-            ok = dims.setdefault(sym, size) == size
-        if not ok:
-            bound = ", ".join(f"{k}={v}" for k, v in dims.items())
-            raise ValueError(f"{name} must have shape {shown} ({bound}), got {tuple(t.shape)}")
-
-
-def validate_shape_grasp_inputs(
-    output: Any,
-    batch: Mapping[str, Tensor] | None,
-    output_keys: Sequence[str] = tuple(OUTPUT_SPEC),
-    batch_keys: Sequence[str] = (),
-    n_width_bins: int | None = None,
-    max_width: float | None = None,
-) -> None:
-    """Check shapes, dtypes and values of a prediction and a batch; raise ValueError naming the
-    offending tensor.
-
-    Checks: the shape patterns of :data:`OUTPUT_SPEC` / :data:`BATCH_SPEC` (one B, one N, ...),
-    integer dtype of ``category`` and ``gt_width_bin``, every floating tensor finite, ``scale > 0``,
-    ``gt_success`` in {0, 1}, ``gt_width_bin`` in [-1, n_width_bins), ``gt_width`` >= 0 and
-    within [0, max_width] where it has a bin. All value checks are reduced to one tensor first: one host sync in total.
-    """
-    dims: dict[str, int] = {}
-    if n_width_bins is not None:
-        dims["K"] = n_width_bins
-    named: dict[str, Tensor] = {}
-    for key in output_keys:
-        t = getattr(output, key, None)
-        if t is None:
-            raise ValueError(f"the prediction has no tensor {key!r}")
-        _check_shape(f"output.{key}", t, OUTPUT_SPEC[key], dims)
-        named[f"output.{key}"] = t
-    for key in batch_keys:
-        if batch is None or key not in batch:
-            raise ValueError(f"the batch has no tensor {key!r}")
-        _check_shape(f"batch[{key!r}]", batch[key], BATCH_SPEC[key], dims)
-        named[f"batch[{key!r}]"] = batch[key]
-    for key in _INTEGER_KEYS:
-        name = f"batch[{key!r}]"
-        if name in named and (named[name].is_floating_point() or named[name].dtype == torch.bool):
-            raise ValueError(f"{name} must be an integer tensor, got {named[name].dtype}")
-
-    checks: list[tuple[str, Tensor]] = [
-        (f"{name} has NaN or infinite values", torch.isfinite(t).all())
-        for name, t in named.items()
-        if t.is_floating_point()
-    ]
-    if batch is not None:
-        if "scale" in batch_keys:
-            checks.append(("batch['scale'] must be > 0", (batch["scale"] > 0).all()))
-        if "gt_success" in batch_keys:
-            s = batch["gt_success"]
-            checks.append(("batch['gt_success'] must be 0 or 1", ((s == 0) | (s == 1)).all()))
-        if "gt_width_bin" in batch_keys and "K" in dims:
-            wb = batch["gt_width_bin"]
-            msg = f"batch['gt_width_bin'] must be in [-1, {dims['K']})"
-            checks.append((msg, ((wb >= -1) & (wb < dims["K"])).all()))
-        if "gt_width" in batch_keys and max_width is not None:
-            # points without a width bin keep their distance to the opposite side (or 0), which
-            # may exceed the gripper's opening: only binned widths must fit in it
-            w = batch["gt_width"]
-            binned = (
-                batch["gt_width_bin"] >= 0
-                if "gt_width_bin" in batch
-                else torch.ones_like(w, dtype=torch.bool)
-            )
-            msg = f"batch['gt_width'] must be >= 0, and <= {max_width} m where gt_width_bin >= 0"
-            checks.append((msg, ((w >= 0) & (~binned | (w <= max_width + 1e-6))).all()))
-    if checks:
-        ok = torch.stack([c for _, c in checks]).cpu().tolist()
-        failed = [msg for (msg, _), good in zip(checks, ok) if not good]
-        if failed:
-            raise ValueError("; ".join(failed))
-
-
-# --------------------------------------------------------------------------------------------
-# Building blocks
-
-
 def masked_mean(values: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
     """Per-row mean of ``values`` (B, L) over ``mask`` (B, L) bool.
 
@@ -391,10 +224,6 @@ def grasp_keypoint_distance(
         torch.linalg.vector_norm(p - g, dim=-1).mean(dim=-1) for p in pred_sets for g in gt_sets
     ]
     return torch.stack(dists, dim=0).amin(dim=0)
-
-
-# --------------------------------------------------------------------------------------------
-# The loss
 
 
 @dataclass

@@ -1,61 +1,10 @@
 """A split of a NOCS-layout root (NOCS CAMERA, NOCS REAL, or our scenes) as an indexed dataset.
 
-Layouts (``split`` is the split folder relative to ``root``)::
-
-    <root>/CAMERA/{train,val}/<5-digit scene>/<4-digit idx>_*        flavour "camera"
-    <root>/Real/{train,test}/scene_<n>/<4-digit idx>_*               flavour "real"
-    <root>/{train,val,test}/<scene>/<idx>_*  (+ _label.json)         flavour "ours"
-    <root>/obj_models/{train,val}/<synset>/<model_id>/model.obj      unit-diagonal models
-    <root>/obj_models/real_{train,test}/<name>.obj + <name>.txt       REAL models + bbox dims (m)
-
-The per-frame files are described in :mod:`scenegrasp.nocs.io` (plus ours' ``<idx>_grasps.npz``,
-:mod:`scenegrasp.scenes.grasps`). A frame is every ``<root>/<split>/<scene>/<idx>`` with at least
-one of these files; frame ids are ``<split>/<scene>/<idx>``, sorted by scene, then index. When
-the index is built (only the kept frames with ``max_frames``), a frame that has some of its files
-but not all those it needs is an error naming the missing file (it never silently drops out of
-the split):
-
-=================  ==========================================================================
-required           ``_color.png``, ``_depth.png``, ``_mask.png``, ``_meta.txt`` (every flavour);
-                   ``_label.json`` for ``"ours"`` (its intrinsics and poses; unless
-                   ``intrinsics=`` is given); ``_coord.png`` for ``"camera"`` and ``"real"``
-                   when ``recover_poses`` (the poses are recovered from it)
-optional           ``_coord.png`` (ours), ``_depth_clean.png``, ``_grasps.npz`` (ours), and
-                   ``_label.json`` in the other cases: each must be in every frame of the split
-                   or in none (one frame without the ``_grasps.npz`` its split-mates have would
-                   silently drop out of the grasp metrics)
-=================  ==========================================================================
-
-Image size: the images of a frame must be the size of its camera: 640x480 for ``"camera"`` and
-``"real"`` with their default intrinsics; for ``"ours"`` the ``width x height`` of the root's
-``manifest.json`` (``scenes.config.intrinsics``, written by ``scenegrasp generate scenes``) when
-it has one; and the principal point must lie in the image (:func:`scenegrasp.nocs.io.
-intrinsics_problem`).
-
-Flavour ``"auto"``: ``"ours"`` when the split holds ``_label.json`` files, ``"real"`` when the
-split's first folder is ``Real``/``real``, else ``"camera"``. Intrinsics default by flavour
-(:data:`CAMERA_INTRINSICS`, :data:`REAL_INTRINSICS`; ours: the label file's), an explicit
-``intrinsics`` replaces the default (the label file still wins for ours).
-
-Labels: NOCS ships no poses, so (``recover_poses=True``) every instance without a pose, except
-distractors (class 0: their NOCS maps carry no canonical frame), gets one from
-:func:`scenegrasp.nocs.pose_recovery.recover_instance_pose`:
-
-* REAL: the scale is known, ``norm(bbox dims)`` of ``obj_models/real_*/<name>.txt``, and held
-  fixed in the fit; ``size = dims / norm(dims)``;
-* otherwise the fitted scale is the metric scale (coords are unit-diagonal); ``size`` is the
-  canonical mesh's extents when ``obj_models`` has the model, else ``2 max |coord|`` per axis
-  over the inlier pixels (a lower bound).
-
-An instance whose pose cannot be recovered (e.g. fully occluded: NOCS lists such objects) stays
-without pose, with the reason in ``extra["pose_error"]``; recovered ones carry
-``extra["pose_fit"] = {"rmse", "inliers", "points"}``. RANSAC is seeded per frame id, so a frame
-reads the same every time.
+What is read, from which files, and the checks: docs/data_engine.md#reading-a-nocs-root.
 """
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 import zlib
@@ -75,6 +24,7 @@ from scenegrasp.nocs.io import (
     intrinsics_problem,
     read_frame,
 )
+from scenegrasp.nocs.model_library import ModelLibrary
 from scenegrasp.nocs.pose_recovery import (
     PoseRecoveryError,
     coord_extent_size,
@@ -98,18 +48,33 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+
 #: NOCS CAMERA (synthetic) pinhole K.
 CAMERA_INTRINSICS = np.array([[577.5, 0.0, 319.5], [0.0, 577.5, 239.5], [0.0, 0.0, 1.0]])
+
+
 #: NOCS REAL (Structure sensor) pinhole K.
 REAL_INTRINSICS = np.array([[591.0125, 0.0, 322.525], [0.0, 590.16775, 244.11084], [0.0, 0.0, 1.0]])
+
+
 FLAVOURS = ("camera", "real", "ours")
+
+
 #: (H, W) of the NOCS CAMERA and REAL images (their default intrinsics' image size).
 NOCS_IMAGE_SIZE = (480, 640)
+
+
 #: Every file a frame may have, by kind: :data:`~scenegrasp.nocs.io.FRAME_SUFFIXES` and ours'
 #: ground-truth grasps.
 FRAME_FILE_SUFFIXES = {**FRAME_SUFFIXES, "grasps": "_grasps.npz"}
+
+
 _ALWAYS_REQUIRED = ("color", "depth", "mask", "meta")
+
+
 _COLOR_SUFFIX = FRAME_SUFFIXES["color"]
+
+
 # Longest suffix first: a file is matched to one kind only.
 _SUFFIX_ORDER = sorted(FRAME_FILE_SUFFIXES.items(), key=lambda item: -len(item[1]))
 
@@ -159,72 +124,6 @@ def default_intrinsics(flavour: str) -> np.ndarray | None:
     if flavour == "real":
         return REAL_INTRINSICS.copy()
     return None
-
-
-class ModelLibrary:
-    """The obj_models of a root, looked up by instance, with cached meshes and extents.
-
-    Args:
-        obj_models: the reader of the obj_models folder.
-        cache_size: how many canonical meshes the LRU cache keeps.
-    """
-
-    def __init__(self, obj_models: NocsObjModels, cache_size: int = 64) -> None:
-        self.obj_models = obj_models
-        self.cache_size = cache_size
-        self._records: dict[tuple[str | None, str], ModelRecord] | None = None
-        self._extents: dict[ModelRecord, np.ndarray | None] = {}
-        self.mesh = functools.lru_cache(maxsize=cache_size)(self._load_mesh)
-
-    # The LRU wrapper cannot be pickled (DataLoader workers started with "spawn" pickle the
-    # dataset): it is left out and rebuilt empty.
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        del state["mesh"]
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self.mesh = functools.lru_cache(maxsize=self.cache_size)(self._load_mesh)
-
-    def _index(self) -> dict[tuple[str | None, str], ModelRecord]:
-        if self._records is None:
-            records: dict[tuple[str | None, str], ModelRecord] = {}
-            for split in self.obj_models.splits():
-                for rec in self.obj_models.instances(split):
-                    records.setdefault((rec.synset, rec.model_id), rec)
-            self._records = records
-        return self._records
-
-    def record(self, inst: NocsInstance) -> ModelRecord | None:
-        """The model of an instance (synset + model id, or the REAL name), or ``None``."""
-        return self._index().get((inst.synset, inst.model_id))
-
-    def _load_mesh(self, record: ModelRecord) -> trimesh.Trimesh:
-        # No repair: ShapeNet meshes are often open, and sampling/extents need no volume.
-        return self.obj_models.load(record, repair=False).mesh
-
-    def extents(self, record: ModelRecord) -> np.ndarray | None:
-        """(3,) canonical (unit-diagonal) tight-box extents of a model; ``None`` (logged once)
-        when its mesh cannot be read."""
-        if record not in self._extents:
-            try:
-                ext = np.asarray(self.mesh(record).extents, dtype=np.float64)
-            except (OSError, ValueError) as exc:  # MeshError is a ValueError
-                logger.warning("%s; sizes of its instances come from the NOCS maps", exc)
-                ext = None
-            self._extents[record] = ext
-        ext = self._extents[record]
-        return None if ext is None else ext.copy()
-
-    @staticmethod
-    def real_scale_size(record: ModelRecord) -> tuple[float, np.ndarray] | None:
-        """REAL model: (metric scale = norm(bbox dims), size = dims / norm); else ``None``."""
-        if record.bbox_dims is None:
-            return None
-        dims = np.asarray(record.bbox_dims, dtype=np.float64)
-        norm = float(np.linalg.norm(dims))
-        return norm, dims / norm
 
 
 def _detect_flavour(split: str, has_labels: bool) -> str:
