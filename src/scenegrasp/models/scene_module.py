@@ -30,18 +30,15 @@ as such.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
-import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
-from torch import Tensor, nn
-from torch.optim.lr_scheduler import LRScheduler
+from torch import Tensor
 
 import scenegrasp
 from scenegrasp.config import dataclass_from_config
@@ -49,20 +46,24 @@ from scenegrasp.losses.scene import SceneLossConfig, scene_loss
 from scenegrasp.metrics.pose_map import GTFrame, GTObject
 from scenegrasp.metrics.pose_metric import PoseMAP, scalar_metrics
 from scenegrasp.metrics.scene_diagnostics import SceneDiagnostics
+from scenegrasp.models.lr_schedule import WarmupPolynomialLR
 from scenegrasp.models.module_base import build_optimizers, factory_spec, log_scalar, plain_value
+from scenegrasp.models.scene_checkpoint import (
+    _net_config,
+    check_scene_checkpoint_config,
+    load_scene_net,
+    load_scene_weights,
+    net_config_differences,
+)
 from scenegrasp.models.scene_net.decode import Detections, decode_batch
 from scenegrasp.models.scene_net.network import (
     SceneGraspNet,
     SceneGraspNetConfig,
-    add_embedding_mean,
 )
 from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
 from scenegrasp.predictions import FramePrediction, PredictedObject
 from scenegrasp.utils.checkpoint_io import (
     SCENE_KIND,
-    CheckpointError,
-    read_checkpoint,
-    require_stage,
 )
 
 __all__ = [
@@ -70,74 +71,23 @@ __all__ = [
     "WarmupPolynomialLR",
     "check_scene_checkpoint_config",
     "gt_frames_from_batch",
+    "load_scene_net",
     "load_scene_weights",
     "net_config_differences",
     "predictions_from_detections",
 ]
 
-CHECKPOINT_FORMAT_VERSION = 1
-#: Network-config fields that do not change the weights (not compared on load).
 log = logging.getLogger(__name__)
 
-RUNTIME_ONLY_FIELDS = frozenset({"check_inputs"})
+
+CHECKPOINT_FORMAT_VERSION = 1
+
+
 DEFAULT_OPTIMIZER: dict[str, Any] = {"_target_": "torch.optim.Adam", "lr": 6e-4}
+
+
 #: Canonical extents of the box a detection without a decoded shape gets: a unit-diagonal cube.
 CUBE_SIZE = np.full(3, 1.0 / math.sqrt(3.0))
-NET_PREFIX = "net."
-
-
-# --------------------------------------------------------------------------------------------
-# LR schedule
-# --------------------------------------------------------------------------------------------
-
-
-class WarmupPolynomialLR(LRScheduler):
-    """Linear warm-up from ``warmup_start_factor`` to 1 over ``warmup_steps``, then polynomial
-    decay ``(1 - (step - warmup) / (total - warmup)) ** power`` down to ``min_factor``.
-
-    Stepped once per optimiser step (``scheduler_interval: step``). Its state (``last_epoch``
-    and the settings) is plain numbers: checkpoints load with ``weights_only``.
-    """
-
-    def __init__(
-        self,
-        optimizer: torch.optim.Optimizer,
-        total_steps: int,
-        warmup_steps: int = 0,
-        power: float = 0.9,
-        warmup_start_factor: float = 1e-3,
-        min_factor: float = 0.0,
-        last_epoch: int = -1,
-    ) -> None:
-        if int(total_steps) < 1 or not 0 <= int(warmup_steps) <= int(total_steps):
-            raise ValueError(
-                f"need total_steps >= 1 and 0 <= warmup_steps <= total_steps, got "
-                f"{total_steps}, {warmup_steps}"
-            )
-        self.total_steps = int(total_steps)
-        self.warmup_steps = int(warmup_steps)
-        self.power = float(power)
-        self.warmup_start_factor = float(warmup_start_factor)
-        self.min_factor = float(min_factor)
-        super().__init__(optimizer, last_epoch)
-
-    def factor(self, step: int) -> float:
-        """The LR multiplier after ``step`` optimiser steps."""
-        if step < self.warmup_steps:
-            a = step / self.warmup_steps
-            return self.warmup_start_factor + (1.0 - self.warmup_start_factor) * a
-        span = max(self.total_steps - self.warmup_steps, 1)
-        progress = min(max(step - self.warmup_steps, 0) / span, 1.0)
-        return max((1.0 - progress) ** self.power, self.min_factor)
-
-    def get_lr(self) -> list[float]:  # type: ignore[override]
-        f = self.factor(self.last_epoch)
-        return [float(base) * f for base in self.base_lrs]
-
-
-# --------------------------------------------------------------------------------------------
-# Ground truth and predictions of a batch (for PoseMAP)
-# --------------------------------------------------------------------------------------------
 
 
 def gt_frames_from_batch(batch: Mapping[str, Any]) -> list[GTFrame]:
@@ -188,15 +138,6 @@ def predictions_from_detections(
         ]
         frames.append(FramePrediction(str(frame_id), objects))
     return frames
-
-
-# --------------------------------------------------------------------------------------------
-# The module
-# --------------------------------------------------------------------------------------------
-
-
-def _net_config(value: SceneGraspNetConfig | Mapping[str, Any] | None) -> SceneGraspNetConfig:
-    return dataclass_from_config(SceneGraspNetConfig, value, "scene_net")
 
 
 class SceneGraspModule(pl.LightningModule):
@@ -417,137 +358,3 @@ def camera_of_batch(batch: Mapping[str, Any]) -> dict[str, float] | None:
     height, width = (int(x) for x in batch["rgb"].shape[-2:])
     return {"fx": float(k[0, 0]), "fy": float(k[1, 1]), "cx": float(k[0, 2]),
             "cy": float(k[1, 2]), "width": float(width), "height": float(height)}  # fmt: skip
-
-
-# --------------------------------------------------------------------------------------------
-# Checkpoints
-# --------------------------------------------------------------------------------------------
-
-
-def _fields(config: SceneGraspNetConfig | Mapping[str, Any]) -> dict[str, Any]:
-    net = _net_config(config) if not isinstance(config, SceneGraspNetConfig) else config
-    values = {f.name: getattr(net, f.name) for f in dataclasses.fields(net)}
-    return {k: v for k, v in values.items() if k not in RUNTIME_ONLY_FIELDS}
-
-
-def net_config_differences(
-    saved: SceneGraspNetConfig | Mapping[str, Any],
-    expected: SceneGraspNetConfig | Mapping[str, Any],
-) -> list[str]:
-    """``"field: checkpoint A, expected B"`` for every differing network-config field."""
-    a, b = _fields(saved), _fields(expected)
-    return [f"{k}: checkpoint {a[k]!r}, expected {b[k]!r}" for k in sorted(a) if a[k] != b[k]]
-
-
-def _checkpoint_net_config(ckpt: Mapping[str, Any], source: str) -> dict[str, Any]:
-    entry = ckpt.get(CHECKPOINT_KEY)
-    config: Mapping[str, Any] | None = None
-    if isinstance(entry, Mapping) and isinstance(entry.get("model_config"), Mapping):
-        config = entry["model_config"]
-    hparams = ckpt.get("hyper_parameters")
-    if config is None and isinstance(hparams, Mapping):
-        if isinstance(hparams.get("net_config"), Mapping):
-            config = hparams["net_config"]
-    if config is not None:
-        # checkpoints from before pose_encoding existed hold the paper's absolute fields
-        return {"pose_encoding": "absolute", **dict(config)}
-    raise CheckpointError(
-        f"{source} has no network config (no 'scenegrasp' entry or hyper-parameter net_config): "
-        "not a stage-2 checkpoint written by scenegrasp training (scenegrasp train scenegrasp)"
-    )
-
-
-def check_scene_checkpoint_config(
-    ckpt: Mapping[str, Any], expected: SceneGraspNetConfig | Mapping[str, Any], source: str
-) -> None:
-    """Raise :class:`CheckpointError` (a ``ValueError``) naming every field where the
-    checkpoint's network config differs, or saying that it is a stage-1 checkpoint."""
-    require_stage(ckpt, SCENE_KIND, source)
-    try:
-        diff = net_config_differences(_checkpoint_net_config(ckpt, source), expected)
-    except CheckpointError:
-        raise
-    except (TypeError, ValueError) as exc:  # fields this version does not know
-        raise CheckpointError(f"{source}: its saved network config is unusable: {exc}") from exc
-    if diff:
-        raise CheckpointError(
-            f"{source} was trained with a different network config: " + "; ".join(diff)
-        )
-
-
-def _tensor_problems(net: nn.Module, state: Mapping[str, Tensor]) -> list[str]:
-    own = net.state_dict()
-    lines = [
-        f"{k}: checkpoint {tuple(v.shape)}, model {tuple(own[k].shape)}"
-        for k, v in state.items()
-        if k in own and tuple(own[k].shape) != tuple(v.shape)
-    ]
-    lines += [f"{k}: missing from the checkpoint" for k in own if k not in state]
-    lines += [f"{k}: not in the model" for k in state if k not in own]
-    return lines
-
-
-def load_scene_weights(
-    net: SceneGraspNet, path: str | os.PathLike[str], map_location: Any = "cpu"
-) -> SceneGraspNet:
-    """Load a stage-2 training checkpoint's network weights (only) into ``net``.
-
-    Raises:
-        CheckpointError: unreadable or refused (:func:`~scenegrasp.utils.checkpoint_io.
-            read_checkpoint`), a stage-1 checkpoint, or it holds another network (the
-            differing config fields and the tensors whose shapes differ, are missing or are
-            extra are named), or no weights.
-    """
-    ckpt = read_checkpoint(path, map_location)
-    require_stage(ckpt, SCENE_KIND, path)
-    return _load_net_state(net, ckpt, str(path))
-
-
-def load_scene_net(
-    path: str | os.PathLike[str], map_location: Any = "cpu", *, what: str = "checkpoint"
-) -> tuple[SceneGraspNet, dict[str, Any]]:
-    """The network of a stage-2 checkpoint, built from its saved config, with its weights;
-    and the checkpoint (read once, ``weights_only``). ``what`` names the file in messages.
-
-    Raises:
-        CheckpointError: unreadable, refused, a stage-1 checkpoint (said so, with where it
-            goes), no or an unusable saved network config, or weights that do not fit it.
-    """
-    ckpt = read_checkpoint(path, map_location, what=what)
-    source = f"{what} {path}" if what else str(path)
-    require_stage(ckpt, SCENE_KIND, source)
-    saved = _checkpoint_net_config(ckpt, source)
-    try:
-        net = SceneGraspNet(_net_config(saved))
-    except (TypeError, ValueError) as exc:  # ConfigError too: fields this version lacks
-        raise CheckpointError(
-            f"{source}: its saved network config does not build a SceneGrasp-Net "
-            f"({' '.join(str(exc).split())[:300]}); it was written by another scenegrasp "
-            "version or edited"
-        ) from None
-    return _load_net_state(net, ckpt, source), ckpt
-
-
-def _load_net_state(net: SceneGraspNet, ckpt: Mapping[str, Any], source: str) -> SceneGraspNet:
-    state = {
-        k[len(NET_PREFIX) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(NET_PREFIX)
-    }
-    if not state:
-        raise CheckpointError(
-            f"{source} holds no SceneGrasp-Net weights (no '{NET_PREFIX}*' tensors)"
-        )
-    add_embedding_mean(state, net.config.embedding_dim)
-    problems = _tensor_problems(net, state)
-    if problems:
-        try:
-            fields = net_config_differences(_checkpoint_net_config(ckpt, source), net.config)
-        except (TypeError, ValueError):
-            fields = []
-        more = f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""
-        raise CheckpointError(
-            f"cannot load the weights of {source}: "
-            + (f"network config differs: {'; '.join(fields)}; " if fields else "")
-            + "tensors: " + "; ".join(problems[:8]) + more
-        )  # fmt: skip
-    net.load_state_dict(state, strict=True)
-    return net
