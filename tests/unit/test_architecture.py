@@ -233,7 +233,6 @@ MAX_MODULE_LINES = 500
 
 #: Modules over the limit today, with their size: each may only shrink (issue 18 splits them).
 KNOWN_OVERSIZED: dict[str, int] = {
-    "objects/procedural/_shapes.py": 526,
     "predictions.py": 681,
 }
 
