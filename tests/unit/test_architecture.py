@@ -231,10 +231,8 @@ def test_moved_modules_still_export_every_name():
 #: Module size limit of docs/architecture.md, in lines.
 MAX_MODULE_LINES = 500
 
-#: Modules over the limit today, with their size: each may only shrink (issue 18 splits them).
-KNOWN_OVERSIZED: dict[str, int] = {
-    "predictions.py": 681,
-}
+#: Modules allowed over the limit, with their size, each only to shrink: none.
+KNOWN_OVERSIZED: dict[str, int] = {}
 
 
 def _module_lines() -> dict[str, int]:
