@@ -3,7 +3,7 @@
 Entry points, one table of :class:`Case` rows each: :class:`~scenegrasp.nocs.root.NocsRoot`
 (index and every frame read, on a copy of a tiny generated root with one frame corrupted),
 :meth:`~scenegrasp.inference.predictor.Predictor.predict` (the tiny trained checkpoints of
-``tests/unit/conftest.py``), :func:`~scenegrasp.objects.mesh_io.import_mesh`, and the CLI
+``tests/conftest.py``), :func:`~scenegrasp.objects.mesh_io.import_mesh`, and the CLI
 (``scenegrasp eval`` / ``scenegrasp predict`` in-process). Rows with ``names=()`` are inputs
 accepted by design; their ``check`` asserts the result is right.
 """

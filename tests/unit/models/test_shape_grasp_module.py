@@ -1,4 +1,4 @@
-"""The stage-1 LightningModule on its own (the full loop is in tests/unit/training)."""
+"""The stage-1 LightningModule on its own (the full loop is in tests/integration/training)."""
 
 from __future__ import annotations
 

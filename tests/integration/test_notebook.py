@@ -22,7 +22,7 @@ from scenegrasp.nocs.io import read_frame
 
 nbformat = pytest.importorskip("nbformat")
 
-NOTEBOOK = Path(__file__).resolve().parents[3] / "notebooks" / "predict_and_inspect.ipynb"
+NOTEBOOK = Path(__file__).resolve().parents[2] / "notebooks" / "predict_and_inspect.ipynb"
 ENV_VARS = (
     "SCENEGRASP_SCENE_CKPT",
     "SCENEGRASP_SHAPE_CKPT",

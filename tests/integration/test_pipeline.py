@@ -17,8 +17,9 @@ pytestmark = pytest.mark.usefixtures("clean_run_env")
 
 
 def _cfg(tmp_path: Path, *overrides: str):
-    return compose_config("pipeline", [f"out_dir={tmp_path / 'out'}", *overrides],
-                          output_dir=tmp_path / "run")  # fmt: skip
+    """The pipeline config with every path under ``tmp_path`` (never the working folder)."""
+    return compose_config("pipeline", [f"paths.root_dir={tmp_path}", f"out_dir={tmp_path / 'out'}",
+                                       *overrides], output_dir=tmp_path / "run")  # fmt: skip
 
 
 def _extra(step: str, *overrides: str) -> str:
