@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from scenegrasp.utils.io import atomic_path
+from scenegrasp.utils.versioned_npz import read_versioned_npz, write_versioned_npz
 
 __all__ = ["load_embeddings", "load_embeddings_meta", "save_embeddings"]
 
@@ -56,28 +56,20 @@ def save_embeddings(
     path = Path(path)
     checked = _check_embeddings(mapping, f"embeddings for {path}")
     try:
-        meta_json = json.dumps(dict(meta or {}), sort_keys=True, allow_nan=False)
+        json.dumps(dict(meta or {}), allow_nan=False)
     except (TypeError, ValueError) as err:
         raise ValueError(f"embeddings for {path}: meta is not JSON-serialisable: {err}") from err
     ids = sorted(checked)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(
-            fh,
-            model_ids=np.array(ids, dtype=np.str_),
-            embeddings=np.stack([checked[i] for i in ids]),
-            meta=np.array(meta_json),
-        )
+    arrays = {"model_ids": np.array(ids, dtype=np.str_),
+              "embeddings": np.stack([checked[i] for i in ids])}  # fmt: skip
+    write_versioned_npz(path, arrays, dict(meta or {}), compress=False)
     return path
 
 
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
-        raise FileNotFoundError(f"embeddings file {path} not found; {_EMBEDDINGS_HINT}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError) as err:
-        raise ValueError(f"embeddings file {path} is not a readable .npz: {err}") from err
+def _read(
+    path: Path, required: tuple[str, ...] = ()
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    return read_versioned_npz(path, "embeddings file", required, None, _EMBEDDINGS_HINT)
 
 
 def load_embeddings(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
@@ -89,10 +81,7 @@ def load_embeddings(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
             non-finite values (the message names the file).
     """
     path = Path(path)
-    data = _read_npz(path)
-    missing = {"model_ids", "embeddings"} - set(data)
-    if missing:
-        raise ValueError(f"embeddings file {path} lacks {sorted(missing)}; {_EMBEDDINGS_HINT}")
+    data, _ = _read(path, ("model_ids", "embeddings"))
     ids, vectors = data["model_ids"], data["embeddings"]
     if ids.ndim != 1 or vectors.ndim != 2 or len(ids) != len(vectors):
         raise ValueError(
@@ -109,10 +98,4 @@ def load_embeddings(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
 def load_embeddings_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The ``meta`` dict stored by :func:`save_embeddings` (empty when the file has none)."""
     path = Path(path)
-    data = _read_npz(path)
-    if "meta" not in data:
-        return {}
-    try:
-        return dict(json.loads(str(data["meta"])))
-    except (ValueError, TypeError) as err:
-        raise ValueError(f"embeddings file {path}: meta is not a JSON object: {err}") from err
+    return _read(path)[1]

@@ -23,19 +23,19 @@ A contact point ``p`` in metres is ``scale * points``; grasp poses follow
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from scenegrasp.utils.io import atomic_path
+from scenegrasp.utils.versioned_npz import read_versioned_npz, write_versioned_npz
 
 __all__ = ["LABEL_FORMAT_VERSION", "GraspLabels"]
 
 LABEL_FORMAT_VERSION = 1
+_KEYS = ("points", "normals", "success", "approach", "baseline", "width", "width_bin",
+         "free_angles", "scale")  # fmt: skip
 
 
 @dataclass
@@ -74,45 +74,22 @@ class GraspLabels:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write atomically (temp file in the same folder, then rename)."""
-        meta = {"format_version": LABEL_FORMAT_VERSION, **self.meta}
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(
-                fh,
-                points=self.points.astype(np.float32),
-                normals=self.normals.astype(np.float32),
-                success=self.success.astype(bool),
-                approach=self.approach.astype(np.float32),
-                baseline=self.baseline.astype(np.float32),
-                width=self.width.astype(np.float32),
-                width_bin=self.width_bin.astype(np.int8),
-                free_angles=self.free_angles.astype(np.int16),
-                scale=np.float64(self.scale),
-                meta=np.array(json.dumps(meta)),
-            )
+        arrays = {
+            "points": self.points.astype(np.float32),
+            "normals": self.normals.astype(np.float32),
+            "success": self.success.astype(bool),
+            "approach": self.approach.astype(np.float32),
+            "baseline": self.baseline.astype(np.float32),
+            "width": self.width.astype(np.float32),
+            "width_bin": self.width_bin.astype(np.int8),
+            "free_angles": self.free_angles.astype(np.int16),
+            "scale": np.float64(self.scale),
+        }
+        write_versioned_npz(path, arrays, {**self.meta, "format_version": LABEL_FORMAT_VERSION})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> GraspLabels:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"grasp label file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except Exception as exc:  # zipfile/ValueError: corrupt or truncated
-            raise ValueError(f"grasp label file {path} is corrupt or unreadable: {exc}") from exc
-        missing = {
-            "points", "normals", "success", "approach", "baseline", "width",
-            "width_bin", "free_angles", "scale", "meta",
-        } - set(data)  # fmt: skip
-        if missing:
-            raise ValueError(f"grasp label file {path} lacks keys {sorted(missing)}")
-        meta = json.loads(str(data["meta"]))
-        version = meta.get("format_version")
-        if version != LABEL_FORMAT_VERSION:
-            raise ValueError(
-                f"grasp label file {path} has format version {version}, "
-                f"this scenegrasp reads {LABEL_FORMAT_VERSION}"
-            )
+        data, meta = read_versioned_npz(path, "grasp label file", _KEYS, LABEL_FORMAT_VERSION)
         return cls(
             points=data["points"],
             normals=data["normals"],

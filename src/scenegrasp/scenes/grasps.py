@@ -39,7 +39,6 @@ import functools
 import json
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,7 +50,7 @@ from scenegrasp.grasps.labeller import LabellerConfig, open_hand_collides
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.scenes.layout import ObjectPool, PlacedObject, SceneLayout
-from scenegrasp.utils.io import atomic_path
+from scenegrasp.utils.versioned_npz import read_versioned_npz, write_versioned_npz
 
 __all__ = ["SCENE_GRASPS_FORMAT_VERSION", "SceneGraspConfig", "SceneGrasps", "scene_grasps"]
 
@@ -97,39 +96,21 @@ class SceneGrasps:
                    np.zeros(0, np.int16))  # fmt: skip
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        meta = {"format_version": SCENE_GRASPS_FORMAT_VERSION, **self.meta}
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(
-                fh,
-                poses=self.poses.astype(np.float32),
-                widths=self.widths.astype(np.float32),
-                contacts=self.contacts.astype(np.float32),
-                inst_ids=self.inst_ids.astype(np.uint8),
-                point_index=self.point_index.astype(np.int16),
-                meta=np.array(json.dumps(meta)),
-            )
+        arrays = {
+            "poses": self.poses.astype(np.float32),
+            "widths": self.widths.astype(np.float32),
+            "contacts": self.contacts.astype(np.float32),
+            "inst_ids": self.inst_ids.astype(np.uint8),
+            "point_index": self.point_index.astype(np.int16),
+        }
+        meta = {**self.meta, "format_version": SCENE_GRASPS_FORMAT_VERSION}
+        write_versioned_npz(path, arrays, meta)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SceneGrasps:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"scene grasp file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-            meta = json.loads(str(data.pop("meta")))
-        except Exception as exc:  # zipfile / KeyError / JSON: corrupt or not ours
-            raise ValueError(f"scene grasp file {path} is corrupt or unreadable: {exc}") from exc
-        version = meta.get("format_version")
-        if version != SCENE_GRASPS_FORMAT_VERSION:
-            raise ValueError(
-                f"scene grasp file {path} has format version {version!r}; this scenegrasp "
-                f"reads version {SCENE_GRASPS_FORMAT_VERSION}"
-            )
-        try:
-            return cls(**data, meta=meta)
-        except TypeError as exc:
-            raise ValueError(f"scene grasp file {path} lacks a field: {exc}") from exc
+        keys = ("poses", "widths", "contacts", "inst_ids", "point_index")
+        data, meta = read_versioned_npz(path, "scene grasp file", keys, SCENE_GRASPS_FORMAT_VERSION)
+        return cls(**{k: data[k] for k in keys}, meta=meta)
 
     def transformed(self, transform: np.ndarray) -> SceneGrasps:
         """The same grasps in another frame: ``transform`` (4, 4) rigid, old frame -> new."""
