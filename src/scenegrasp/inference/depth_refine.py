@@ -39,6 +39,7 @@ from trimesh.registration import procrustes
 from scenegrasp.config import ConfigError
 from scenegrasp.geometry.camera import backproject
 from scenegrasp.geometry.rotations import rotation_error_deg
+from scenegrasp.predictions import Grasps
 from scenegrasp.utils.fields import require_choice, require_numbers
 
 if TYPE_CHECKING:
@@ -154,7 +155,7 @@ def _moved(obj: InferenceObject, motion: np.ndarray) -> InferenceObject:
         rotation=rot @ obj.rotation,
         translation=rot @ obj.translation + shift,
         points=(obj.points @ rot.T + shift).astype(obj.points.dtype),
-        grasp_poses=(motion @ poses).astype(obj.grasp_poses.dtype),
+        grasps=Grasps((motion @ poses).astype(np.float32), obj.grasp_widths, obj.grasp_scores),
     )
 
 

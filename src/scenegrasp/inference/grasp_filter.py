@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from scenegrasp.gripper import PandaGripper
 from scenegrasp.inference.depth_refine import observed_points
+from scenegrasp.predictions import Grasps
 from scenegrasp.utils.fields import require_choice, require_numbers
 
 if TYPE_CHECKING:
@@ -130,9 +131,9 @@ def filter_grasps(
         out.append(
             dataclasses.replace(
                 obj,
-                grasp_poses=obj.grasp_poses[keep],
-                grasp_widths=obj.grasp_widths[keep],
-                grasp_scores=obj.grasp_scores[keep],
+                grasps=Grasps(
+                    obj.grasp_poses[keep], obj.grasp_widths[keep], obj.grasp_scores[keep]
+                ),
             )
         )
     return out

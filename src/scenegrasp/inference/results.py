@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from scenegrasp.models.scene_net.decode import ObjectPrediction
-from scenegrasp.objects.categories import ID_TO_CATEGORY
 from scenegrasp.predictions import (
     FramePrediction,
     Grasps,
@@ -21,42 +20,40 @@ from scenegrasp.predictions import (
 MIN_SIZE = 1e-6
 
 
-@dataclass
-class InferenceObject:
-    """One predicted object in the ORIGINAL camera frame (numpy, metres).
+def _no_values() -> np.ndarray:
+    return np.zeros(0, dtype=np.float32)
 
-    Attributes:
-        class_id: NOCS id 1..6; ``score``: heatmap peak value in [0, 1].
-        rotation: (3, 3) canonical -> camera, det +1; ``translation`` (3,);
-            ``p_cam = t + R (scale p_canonical)``; ``scale``: bbox diagonal (m).
-        size: (3,) canonical box extents of the decoded shape (unit-diagonal units; the metric
-            box is ``scale * size``), as :class:`~scenegrasp.predictions.
-            PredictedObject`.
-        points: (N, 3) float32 decoded surface points, camera frame; ``points_canonical`` the
-            same in the canonical frame; ``point_grasp_success`` (N,) their grasp success.
-        grasp_poses: (G, 4, 4) float32 grasp poses (camera frame) with success above the
-            threshold, sorted by ``grasp_scores`` (G,) descending; ``grasp_widths`` (G,) m.
+
+def _no_peak() -> np.ndarray:
+    return np.zeros(2)
+
+
+@dataclass
+class InferenceObject(PredictedObject):
+    """One predicted object in the ORIGINAL camera frame (numpy, metres): the prediction record
+    (:class:`~scenegrasp.predictions.PredictedObject`) plus what the predictor's pictures need.
+
+    Attributes (beyond the record's):
+        grasps: the grasps with success above the predictor's threshold, best first
+            (``grasp_poses`` (G, 4, 4), ``grasp_widths`` (G,) m, ``grasp_scores`` (G,) read them).
+        point_grasp_success: (N,) the decoded points' grasp success.
         peak_uv: (2,) the heatmap peak (u, v) in original-image pixels.
     """
 
-    class_id: int
-    score: float
-    rotation: np.ndarray
-    translation: np.ndarray
-    scale: float
-    size: np.ndarray
-    points: np.ndarray
-    points_canonical: np.ndarray
-    point_grasp_success: np.ndarray
-    grasp_poses: np.ndarray
-    grasp_widths: np.ndarray
-    grasp_scores: np.ndarray
-    peak_uv: np.ndarray
+    point_grasp_success: np.ndarray = field(default_factory=_no_values)
+    peak_uv: np.ndarray = field(default_factory=_no_peak)
 
     @property
-    def category(self) -> str:
-        cat = ID_TO_CATEGORY.get(self.class_id)
-        return cat.name if cat is not None else f"class_{self.class_id}"
+    def grasp_poses(self) -> np.ndarray:
+        return self.grasps.poses
+
+    @property
+    def grasp_widths(self) -> np.ndarray:
+        return self.grasps.widths
+
+    @property
+    def grasp_scores(self) -> np.ndarray:
+        return self.grasps.scores
 
     @property
     def metric_size(self) -> np.ndarray:
@@ -93,9 +90,11 @@ def _to_numpy(obj: ObjectPrediction, to_original: np.ndarray) -> InferenceObject
         points=obj.points.detach().float().cpu().numpy(),
         points_canonical=canonical,
         point_grasp_success=obj.point_grasp_success.detach().float().cpu().numpy(),
-        grasp_poses=obj.grasp_poses.detach().float().cpu().numpy(),
-        grasp_widths=obj.grasp_width.detach().float().cpu().numpy(),
-        grasp_scores=obj.grasp_success.detach().float().cpu().numpy(),
+        grasps=Grasps(
+            obj.grasp_poses.detach().float().cpu().numpy(),
+            obj.grasp_width.detach().float().cpu().numpy(),
+            obj.grasp_success.detach().float().cpu().numpy(),
+        ),
         peak_uv=peak,
     )
 

@@ -18,6 +18,7 @@ from scenegrasp.inference.depth_refine import (
     refine_objects,
 )
 from scenegrasp.inference.predictor import InferenceObject, Predictor
+from scenegrasp.predictions import Grasps
 
 K = np.array([[300.0, 0.0, 80.0], [0.0, 310.0, 60.0], [0.0, 0.0, 1.0]])
 RIGID = DepthRefineConfig(mode="rigid", iterations=20)
@@ -119,8 +120,8 @@ def _object(points_canonical: np.ndarray, rotation: np.ndarray, translation, sca
         class_id=5, score=0.9, rotation=rotation, translation=np.asarray(translation, float),
         scale=scale, size=np.full(3, 0.5), points=points.astype(np.float32),
         points_canonical=points_canonical.astype(np.float32),
-        point_grasp_success=np.ones(len(points), np.float32), grasp_poses=grasps.astype(np.float32),
-        grasp_widths=np.full(3, 0.05, np.float32), grasp_scores=np.ones(3, np.float32),
+        point_grasp_success=np.ones(len(points), np.float32),
+        grasps=Grasps(grasps.astype(np.float32), np.full(3, 0.05, np.float32), np.ones(3, np.float32)),
         peak_uv=np.array([80.0, 60.0]),
     )  # fmt: skip
 

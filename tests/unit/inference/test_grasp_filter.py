@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from scenegrasp.config import ConfigError
 from scenegrasp.gripper import PandaGripper, grasp_pose
 from scenegrasp.inference.grasp_filter import GraspFilterConfig, filter_grasps, free_of_points
+from scenegrasp.predictions import Grasps
 
 G = PandaGripper()
 CFG = GraspFilterConfig(mode="depth", approach_backoff=0.0, tolerance=0.002)
@@ -81,8 +82,8 @@ def test_filter_drops_grasps_that_reach_through_the_table_in_a_depth_image():
         class_id=1, score=0.9, rotation=np.eye(3), translation=np.zeros(3), scale=0.1,
         size=np.ones(3), points=np.zeros((1, 3), np.float32),
         points_canonical=np.zeros((1, 3), np.float32), point_grasp_success=np.ones(1),
-        grasp_poses=poses, grasp_widths=np.full(2, 0.02, np.float32),
-        grasp_scores=np.array([0.9, 0.8], np.float32), peak_uv=np.zeros(2),
+        grasps=Grasps(poses, np.full(2, 0.02, np.float32), np.array([0.9, 0.8], np.float32)),
+        peak_uv=np.zeros(2),
     )  # fmt: skip
     (kept,) = filter_grasps([obj], depth, K, dataclasses.replace(CFG, approach_backoff=0.05))
     np.testing.assert_allclose(kept.grasp_poses, poses[1:])
