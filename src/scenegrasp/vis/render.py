@@ -1,9 +1,10 @@
-"""Ray-cast rendering of one mesh (embree through trimesh), optional per-point colours and grippers.
+"""Ray-cast rendering of one mesh, with optional per-point colours and grippers.
 
-No OpenGL: one ray per pixel centre is cast with ``mesh.ray.intersects_id`` (embree), each hit is
-shaded flat from its face normal with ambient + Lambert light from a key light fixed to the camera
-("headlight", slightly above and left of the eye). Faces are lit two-sided, so open meshes and
-inward-facing triangles still render.
+No OpenGL: one ray per pixel centre is cast through the project's embree core
+(:class:`~scenegrasp.geometry.embree_bvh.EmbreeBVH`, as in the scene renderer), each hit is
+shaded flat from its face normal with ambient + Lambert light from a key light fixed to the
+camera ("headlight", slightly above and left of the eye). Faces are lit two-sided, so open
+meshes and inward-facing triangles still render.
 
 Colours are RGB. Wherever a colour is accepted, floats are read as [0, 1] and integer arrays or
 tuples of ints as [0, 255]. Images are (H, W, 3) uint8 RGB (convert with ``[..., ::-1]`` before
@@ -22,6 +23,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from scenegrasp.geometry.camera import Camera, Intrinsics, look_at_pose
+from scenegrasp.geometry.embree_bvh import EmbreeBVH
 from scenegrasp.gripper import PandaGripper, transform_points
 
 ColorLike = Sequence[float] | Sequence[int] | np.ndarray
@@ -124,19 +126,32 @@ def _framing_distance(radius: float, fov_deg: float, margin: float) -> float:
     return margin * radius / np.sin(np.radians(fov_deg) / 2.0)
 
 
-def _intersector(mesh: trimesh.Trimesh):
-    """The mesh's embree intersector (trimesh caches ``mesh.ray``); falls back with a warning."""
+def _first_hits(
+    mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(faces, rays, locations)`` of every ray that hits ``mesh``: (K,) face ids, (K,) ray ids
+    and (K, 3) hit points, through the project's embree core (trimesh's pure-Python caster, with
+    a warning, where embree is missing)."""
     if trimesh.ray.has_embree:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-        ray = mesh.ray
-        return ray if isinstance(ray, RayMeshIntersector) else RayMeshIntersector(mesh)
+        hits = EmbreeBVH([(mesh.vertices, mesh.faces)]).first_hits(
+            np.ascontiguousarray(origins, dtype=np.float32),
+            np.ascontiguousarray(directions, dtype=np.float32),
+        )
+        rays = np.flatnonzero(hits["primID"] >= 0)
+        faces = hits["primID"][rays].astype(np.int64)
+        t_hit = hits["tfar"][rays].astype(np.float64)
+        return faces, rays, origins[rays] + t_hit[:, None] * directions[rays]
     warnings.warn(
         "embreex is not available; falling back to trimesh's slow pure-Python ray caster",
         RuntimeWarning,
         stacklevel=3,
     )
-    return trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    caster = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    tri, ray_idx, loc = caster.intersects_id(
+        origins, directions, multiple_hits=False, return_locations=True
+    )
+    return (np.asarray(tri, dtype=np.int64), np.asarray(ray_idx, dtype=np.int64),
+            np.asarray(loc, dtype=np.float64).reshape(-1, 3))  # fmt: skip
 
 
 def render_mesh_buffers(
@@ -191,12 +206,7 @@ def render_mesh_buffers(
 
     h, w = camera.intrinsics.shape
     origins, directions = camera.rays()
-    tri, ray_idx, loc = _intersector(mesh).intersects_id(
-        origins, directions, multiple_hits=False, return_locations=True
-    )
-    tri = np.asarray(tri, dtype=np.int64)
-    ray_idx = np.asarray(ray_idx, dtype=np.int64)
-    loc = np.asarray(loc, dtype=np.float64).reshape(-1, 3)
+    tri, ray_idx, loc = _first_hits(mesh, origins, directions)
 
     image = np.empty((h * w, 3), dtype=np.uint8)
     image[:] = bg

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from scenegrasp.geometry.camera import Intrinsics
+from scenegrasp.geometry.embree_bvh import require_embree
 from scenegrasp.nocs.frame import BACKGROUND_ID
 from scenegrasp.scenes.render.inputs import (
     SHADOW_OFFSET,
@@ -23,7 +24,6 @@ from scenegrasp.scenes.render.raycast import (
     _object_footprint,
     _primary_hits,
     _put_rows,
-    _require_embree,
     _take_rows,
 )
 from scenegrasp.scenes.render.shading import _albedo, _shade
@@ -94,7 +94,7 @@ def render_scene(
         RuntimeError: embree (``embreex``) is not available.
         ValueError: an invalid object, surface, lighting or duplicate ``inst_id``.
     """
-    _require_embree()
+    require_embree()
     lighting = Lighting() if lighting is None else lighting
     objects, background = list(objects), list(background)
     _validate(objects, intrinsics, background, lighting)
