@@ -1,7 +1,7 @@
 # scenegrasp bench predict: end-to-end frames per second of the predictor (image in, every
 # object's shape and grasps out) per scene-network preset, image size, backend and object
 # count K, with the per-stage breakdown and the FLOP bound. See
-# scenegrasp/inference/bench_predict.py (random weights unless checkpoints are given: the
+# scenegrasp/tasks/bench_predict.py (random weights unless checkpoints are given: the
 # cost does not depend on them; exactly K objects are planted in the heatmap).
 #
 #   scenegrasp bench predict --json predict.json

@@ -1,6 +1,6 @@
 # scenegrasp predict: the trained two-stage model on one RGB-D image; writes predictions.json
 # (readable), predictions.npz (the evaluation's format, one frame), overlay.png and scene.glb
-# into the run folder (or out_dir). See scenegrasp/inference/predict_task.py.
+# into the run folder (or out_dir). See scenegrasp/tasks/predict.py.
 #
 #   scenegrasp predict scene_checkpoint=<stage-2 ckpt> shape_checkpoint=<stage-1 ckpt> \
 #       frame=data/generated/scenes/default/test/00000/0000          # a NOCS-layout prefix

@@ -230,7 +230,7 @@ def test_notebook_compares_with_onnx(checkpoints, no_notebook_env, monkeypatch, 
 
     if not hasattr(Predictor, "from_onnx"):
         pytest.skip("this scenegrasp has no Predictor.from_onnx")
-    export_task = pytest.importorskip("scenegrasp.inference.export_task")
+    export_task = pytest.importorskip("scenegrasp.tasks.export")
     onnx_dir = tmp_path / "onnx"
     export_task.run_export(compose_config(
         "export", [f"scene_checkpoint={checkpoints['scene']}",

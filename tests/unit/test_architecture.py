@@ -202,6 +202,9 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
 
 #: Old module -> where it moved; the old path must keep every name of the new one.
 MOVED = {
+    "scenegrasp.inference.bench_predict": "scenegrasp.tasks.bench_predict",
+    "scenegrasp.inference.export_task": "scenegrasp.tasks.export",
+    "scenegrasp.inference.predict_task": "scenegrasp.tasks.predict",
     "scenegrasp.objects.dataset_gen": "scenegrasp.tasks.generate_objects",
     "scenegrasp.objects.repair_bench": "scenegrasp.tasks.bench_repair",
     "scenegrasp.training.retest": "scenegrasp.tasks.retest",

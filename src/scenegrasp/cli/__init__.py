@@ -123,13 +123,13 @@ COMMANDS: tuple[Command, ...] = (
             "train the stage-2 scene network (SceneGrasp-Net)"),
     Command("retest", None, "retest", "scenegrasp.training.retest:run_retest",
             "re-evaluate a finished training run from its saved config and a checkpoint"),
-    Command("predict", None, "predict", "scenegrasp.inference.predict_task:run_predict",
+    Command("predict", None, "predict", "scenegrasp.tasks.predict:run_predict",
             "the trained model on one RGB-D image: poses, shapes, grasps, overlay, 3D scene"),
     Command("pipeline", None, "pipeline", "scenegrasp.pipeline:run_pipeline",
             "the whole pipeline on the default data: data, both stages, tables, a prediction"),
-    Command("export", None, "export", "scenegrasp.inference.export_task:run_export",
+    Command("export", None, "export", "scenegrasp.tasks.export:run_export",
             "the trained predictor as ONNX graphs (checked against torch) for onnxruntime"),
-    Command("bench", "predict", "bench_predict", "scenegrasp.inference.bench_predict:run_bench_predict",
+    Command("bench", "predict", "bench_predict", "scenegrasp.tasks.bench_predict:run_bench_predict",
             "end-to-end predictor frames per second per preset, size, backend and K", bench=True),
 )  # fmt: skip
 

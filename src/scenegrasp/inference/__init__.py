@@ -3,7 +3,7 @@
 * :mod:`scenegrasp.inference.predictor`: :class:`Predictor` (checkpoints -> objects with pose,
   shape and grasps in the camera frame) and :func:`to_frame_prediction` (the evaluation format);
 * :mod:`scenegrasp.inference.overlay`: the 2D overlay (PNG) and the 3D scene (GLB);
-* :mod:`scenegrasp.inference.predict_task`: the ``scenegrasp predict`` command.
+* :mod:`scenegrasp.tasks.predict`: the ``scenegrasp predict`` command.
 """
 
 from scenegrasp.inference.predictor import (

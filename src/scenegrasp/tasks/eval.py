@@ -63,8 +63,8 @@ def predict_run(cfg: DictConfig, out_dir: Path) -> DictConfig:
     Raises:
         ConfigError: not a training run folder, a stage-1 run, or no such checkpoint.
     """
-    from scenegrasp.inference.predict_task import predict_split
     from scenegrasp.inference.predictor import Predictor
+    from scenegrasp.tasks.predict import predict_split
 
     run_dir = Path(str(cfg.run_dir))
     run_cfg = load_run_config(run_dir)

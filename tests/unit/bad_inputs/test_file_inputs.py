@@ -31,7 +31,6 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from scenegrasp.inference.predict_task import load_inputs
 from scenegrasp.inference.predictor import InputError, Predictor
 from scenegrasp.models.scene_module import load_scene_net
 from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
@@ -43,6 +42,7 @@ from scenegrasp.predictions import (
     PredictionSet,
     load_predictions,
 )
+from scenegrasp.tasks.predict import load_inputs
 from scenegrasp.utils.checkpoint_io import CheckpointError
 
 from .conftest import assert_cli_refused, assert_one_line_error

@@ -13,9 +13,9 @@ from omegaconf import OmegaConf
 
 from scenegrasp import cli
 from scenegrasp.config import ConfigError, compose_config
-from scenegrasp.inference.predict_task import predict_split
 from scenegrasp.inference.predictor import Predictor
 from scenegrasp.tasks.eval import run_eval
+from scenegrasp.tasks.predict import predict_split
 from scenegrasp.utils.io import read_json
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")

@@ -15,8 +15,6 @@ import torch
 
 from scenegrasp import cli
 from scenegrasp.config import ConfigError, compose_config
-from scenegrasp.inference.bench_predict import PlantedPeaks, run_bench_predict, synthetic_frame
-from scenegrasp.inference.export_task import run_export
 from scenegrasp.inference.onnx_backend import OnnxExportError, read_manifest
 from scenegrasp.inference.onnx_export import (
     MANIFEST_FILE,
@@ -24,10 +22,12 @@ from scenegrasp.inference.onnx_export import (
     export_predictor,
     max_differences,
 )
-from scenegrasp.inference.predict_task import run_predict
 from scenegrasp.inference.predictor import Predictor, TrainingCamera
 from scenegrasp.models.scene_net.network import SceneGraspNet, preset_config
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig
+from scenegrasp.tasks.bench_predict import PlantedPeaks, run_bench_predict, synthetic_frame
+from scenegrasp.tasks.export import run_export
+from scenegrasp.tasks.predict import run_predict
 
 pytest.importorskip("onnxruntime")
 pytestmark = pytest.mark.usefixtures("clean_run_env")

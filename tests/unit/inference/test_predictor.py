@@ -19,7 +19,6 @@ import torch
 from scenegrasp import cli
 from scenegrasp.config import compose_config
 from scenegrasp.inference.overlay import build_scene, draw_overlay
-from scenegrasp.inference.predict_task import run_predict
 from scenegrasp.inference.predictor import (
     InputError,
     Predictor,
@@ -29,6 +28,7 @@ from scenegrasp.inference.predictor import (
 )
 from scenegrasp.models.shape_grasp_module import CHECKPOINT_KEY
 from scenegrasp.predictions import PredictionSet
+from scenegrasp.tasks.predict import run_predict
 
 LOW = {"heatmap_threshold": 0.0, "min_distance": 4, "max_peaks": 6, "gs_threshold": 0.0}
 
@@ -69,7 +69,7 @@ def _check_objects(objects, shape) -> None:
 
 def test_command_is_registered():
     rows = [c for c in cli.COMMANDS if c.words == "predict"]
-    assert rows and rows[0].task == "scenegrasp.inference.predict_task:run_predict"
+    assert rows and rows[0].task == "scenegrasp.tasks.predict:run_predict"
 
 
 def test_predict_returns_well_formed_objects(predictor, frame):

@@ -1,0 +1,286 @@
+"""``scenegrasp bench predict``: end-to-end frames per second of the predictor (``conf/bench_predict.yaml``).
+
+For every scene-network preset x image size x backend (torch eager, onnxruntime) x object
+count K, :meth:`~scenegrasp.inference.predictor.Predictor.predict` runs on one synthetic RGB-D
+frame: image in, every object's camera-frame shape and grasps out. Timed per call (median of
+``repeats`` after ``warmup``), with the predictor's stage breakdown: ``prepare`` (input checks,
+padding), ``network``, ``peaks``, ``decode`` (the stage-1 decoder, all K objects in one batch),
+``transforms`` (camera-frame points and grasp poses, to numpy).
+
+**Weights and K.** The cost of a forward pass does not depend on the weights, so the networks
+are randomly initialised (or ``scene_checkpoint`` / ``shape_checkpoint`` give trained ones).
+To time exactly K objects whatever the weights, :class:`PlantedPeaks` wraps the network and
+overwrites its heatmap with K peaks (and makes their class and scale valid) before the rest of
+the pipeline runs: the planting, well under a millisecond, is counted in ``network``. The bench
+checks that K objects came out.
+
+**What bounds it.** Each (preset, size) also gets its FLOPs per frame (the network's conv and
+linear layers, :mod:`~scenegrasp.models.scene_net.flops`) and the machine's measured matmul
+GFLOP/s (a 2048 x 2048 fp32 matmul with the same threads): their ratio is the frame rate the
+network alone could reach at that efficiency.
+
+An image size not divisible by 32 (e.g. 320 x 240) is zero-padded to the next multiple (320 x
+256) for the network, as the predictor does for a camera with no known training camera.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import statistics
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from torch import Tensor
+
+from scenegrasp.config import ConfigError
+from scenegrasp.inference.predictor import Predictor, SceneNetwork
+from scenegrasp.utils.bench import BenchRecord, machine_settings
+
+__all__ = ["PlantedPeaks", "matmul_gflops", "run_bench_predict", "synthetic_frame"]
+
+log = logging.getLogger("scenegrasp")
+
+BACKENDS = ("torch", "onnxruntime")
+STAGES = ("prepare", "network", "peaks", "decode", "transforms")
+
+
+class PlantedPeaks:
+    """A scene network whose heatmap is replaced by ``k`` peaks (a timing harness).
+
+    The peaks lie on a grid, ``spacing`` px apart (more than the predictor's ``min_distance``);
+    the segmentation is pushed to class 1 and the scale (anchored: the depth) made positive, so every peak
+    survives decoding. All other outputs are the wrapped network's.
+    """
+
+    def __init__(self, net: SceneNetwork, k: int, spacing: int = 24, margin: int = 16) -> None:
+        self.net = net
+        self.config = net.config
+        self.k = int(k)
+        self.spacing = int(spacing)
+        self.margin = int(margin)
+
+    def pose_decoding(self, depth: Tensor, intrinsics: Tensor) -> Any:
+        return self.net.pose_decoding(depth, intrinsics)
+
+    def __call__(self, rgb: Tensor, depth: Tensor) -> dict[str, Tensor]:
+        outputs = dict(self.net(rgb, depth))
+        heatmap = torch.zeros_like(outputs["heatmap"])
+        h, w = heatmap.shape[-2:]
+        per_row = max(1, (w - 2 * self.margin) // self.spacing)
+        rows = math.ceil(self.k / per_row)
+        if self.margin + (rows - 1) * self.spacing >= h - self.margin:
+            raise ConfigError(f"{self.k} peaks {self.spacing} px apart do not fit a {h}x{w} image")
+        for i in range(self.k):
+            v = self.margin + (i // per_row) * self.spacing
+            u = self.margin + (i % per_row) * self.spacing
+            heatmap[..., v, u] = 0.9
+        outputs["heatmap"] = heatmap
+        for key in ("segmentation", "cell_class"):  # every read class is 1, no background
+            if key in outputs:
+                outputs[key] = outputs[key].clone()
+                outputs[key][:, 1] += 1e4
+        pose = outputs["pose"].clone()
+        if self.config.pose_encoding == "anchored":
+            pose[:, -2] = 0.0  # depth offset 0: every centre sits at its anchor, z > 0
+        else:
+            pose[:, -1] = pose[:, -1].abs() + 0.1
+        outputs["pose"] = pose
+        return outputs
+
+
+def synthetic_frame(
+    height: int, width: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, W, 3) uint8 RGB, (H, W) float32 depth (a tilted table 0.6-1.0 m) and its (3, 3) K
+    (NOCS CAMERA's focal length scaled to the width)."""
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 256, size=(height, width, 3), dtype=np.uint8)
+    rows = np.linspace(1.0, 0.6, height, dtype=np.float32)[:, None]
+    depth = np.broadcast_to(rows, (height, width)).astype(np.float32).copy()
+    f = 577.5 * width / 640.0
+    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    return rgb, depth, K
+
+
+def matmul_gflops(threads: int, size: int = 2048, repeats: int = 5) -> float:
+    """Measured fp32 GFLOP/s of a ``size`` x ``size`` matmul (median of ``repeats``)."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    saved = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        a @ b
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            a @ b
+            times.append(time.perf_counter() - t)
+    finally:
+        torch.set_num_threads(saved)
+    return 2.0 * size**3 / statistics.median(times) / 1e9
+
+
+def _shape_model(cfg: DictConfig) -> Any:
+    from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig
+    from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
+
+    if cfg.get("shape_checkpoint"):
+        return load_shapegrasp_checkpoint(str(cfg.shape_checkpoint)).model.eval()
+    return ShapeGraspAE(ShapeGraspAEConfig(n_points=int(cfg.n_points))).eval()
+
+
+def _scene_net(cfg: DictConfig, preset: str) -> Any:
+    from scenegrasp.models.scene_module import load_scene_net
+    from scenegrasp.models.scene_net.network import SceneGraspNet, preset_config
+
+    if cfg.get("scene_checkpoint"):
+        return load_scene_net(str(cfg.scene_checkpoint))[0].eval()
+    try:
+        config = preset_config(preset)
+    except ValueError as exc:
+        raise ConfigError(f"presets: {' '.join(str(exc).split())}") from exc
+    return SceneGraspNet(config).eval()
+
+
+def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, preset: str
+              ) -> dict[str, tuple[Any, Any]]:  # fmt: skip
+    result: dict[str, tuple[Any, Any]] = {}
+    for backend in cfg.backends:
+        if backend == "torch":
+            result["torch"] = (net, ae)
+        elif backend == "onnxruntime":
+            from scenegrasp.inference.onnx_backend import (
+                DecoderInfo,
+                OnnxSceneNet,
+                OnnxShapeDecoder,
+            )
+            from scenegrasp.inference.onnx_export import export_decoder, export_scene_net
+
+            folder = tmp / preset
+            export_scene_net(net, folder / "scene_net.onnx")
+            export_decoder(ae, folder / "shape_decoder.onnx")
+            info = DecoderInfo(int(ae.config.embedding_dim), float(ae.decoder.max_width))
+            result["onnxruntime"] = (
+                OnnxSceneNet(
+                    folder / "scene_net.onnx",
+                    net.config,
+                    threads,
+                    net.scale_prior.tolist() if net.uses_scale_prior else None,
+                ),
+                OnnxShapeDecoder(folder / "shape_decoder.onnx", info, threads),
+            )
+        else:
+            raise ConfigError(f"unknown backend {backend!r}; choose from {BACKENDS}")
+    return result
+
+
+def _time_predict(predictor: Predictor, frame: tuple[np.ndarray, np.ndarray, np.ndarray], k: int,
+                  repeats: int, warmup: int) -> tuple[list[float], dict[str, list[float]]]:  # fmt: skip
+    rgb, depth, K = frame
+    totals: list[float] = []
+    stages: dict[str, list[float]] = {s: [] for s in STAGES}
+    for i in range(warmup + repeats):
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        objects = predictor.predict(rgb, depth, K, timings=timings)
+        elapsed = time.perf_counter() - t
+        if len(objects) != k:
+            raise RuntimeError(f"planted {k} objects but the predictor returned {len(objects)}")
+        if i >= warmup:
+            totals.append(elapsed)
+            for stage in STAGES:
+                stages[stage].append(timings.get(stage, 0.0))
+    return totals, stages
+
+
+def _network_gflop(net: Any, height: int, width: int) -> float:
+    from scenegrasp.models.scene_net.flops import count_flops
+
+    h, w = (math.ceil(x / 32) * 32 for x in (height, width))
+    return count_flops(net, torch.rand(1, 3, h, w), torch.rand(1, 1, h, w) + 0.5).total / 1e9
+
+
+def _sizes(value: Any) -> list[tuple[int, int]]:
+    sizes = [tuple(int(x) for x in pair) for pair in value]
+    if not sizes or any(len(s) != 2 or min(s) < 32 for s in sizes):
+        raise ConfigError(f"sizes must be [[height, width], ...] of at least 32 px, got {value}")
+    return [(s[0], s[1]) for s in sizes]
+
+
+def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
+    """The bench of the module docstring; returns its records (one per measured number)."""
+    threads = int(cfg.threads) if cfg.get("threads") else torch.get_num_threads()
+    ks = [int(k) for k in cfg.ks]
+    repeats, warmup = int(cfg.repeats), int(cfg.warmup)
+    if repeats < 1 or warmup < 0 or not ks or min(ks) < 1:
+        raise ConfigError("repeats >= 1, warmup >= 0 and ks of positive counts are required")
+    sizes = _sizes(cfg.sizes)
+    presets = [str(p) for p in cfg.presets]
+    if cfg.get("scene_checkpoint") and len(presets) != 1:
+        raise ConfigError("with scene_checkpoint give the one preset it was trained with")
+    saved_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    torch.manual_seed(int(cfg.seed))
+    gflops = matmul_gflops(threads)
+    base = {"threads": threads, "repeats": repeats, "warmup": warmup, "torch": torch.__version__,
+            "channels_last": bool(cfg.channels_last), "matmul_gflops": round(gflops, 1),
+            **machine_settings()}  # fmt: skip
+    records: list[BenchRecord] = [
+        BenchRecord("machine/matmul_gflops", gflops, "GFLOP/s", dict(base))
+    ]
+    ae = _shape_model(cfg)
+    base["n_points"] = int(ae.config.n_points)
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench_predict_") as tmp:
+            for preset in presets:
+                net = _scene_net(cfg, preset)
+                backends = _backends(cfg, net, ae, threads, Path(tmp), preset)
+                for height, width in sizes:
+                    gflop = _network_gflop(net, height, width)
+                    where = {**base, "preset": preset, "size": f"{width}x{height}"}
+                    records.append(BenchRecord("network/gflop", gflop, "GFLOP", dict(where)))
+                    records.append(BenchRecord("network/bound_fps", gflops / gflop, "fps",
+                                               dict(where)))  # fmt: skip
+                    frame = synthetic_frame(height, width, int(cfg.seed))
+                    for backend, (scene_net, decoder) in backends.items():
+                        medians = {}
+                        for k in ks:
+                            predictor = Predictor(
+                                PlantedPeaks(scene_net, k), decoder,
+                                channels_last=bool(cfg.channels_last), max_peaks=max(ks),
+                                centre_nms=0.0,  # planted peaks are not objects: keep all K
+                            )  # fmt: skip
+                            totals, stages = _time_predict(predictor, frame, k, repeats, warmup)
+                            ms = 1e3 * statistics.median(totals)
+                            medians[k] = ms
+                            at = {**where, "backend": backend, "k": k}
+                            records += _records(at, ms, stages)
+                            log.info("%s %s %dx%d K=%d: %.1f ms (%.1f fps)", preset, backend,
+                                     width, height, k, ms, 1e3 / ms)  # fmt: skip
+                        if len(ks) > 1:
+                            hi, lo = max(ks), min(ks)
+                            ratio = medians[hi] / medians[lo]
+                            records.append(BenchRecord(
+                                f"predict/ratio_k{hi}_over_k{lo}", ratio, "",
+                                {**where, "backend": backend}))  # fmt: skip
+    finally:
+        torch.set_num_threads(saved_threads)
+    return records
+
+
+def _records(
+    at: Mapping[str, Any], ms: float, stages: Mapping[str, Sequence[float]]
+) -> list[BenchRecord]:
+    out = [BenchRecord("predict/ms_median", ms, "ms", dict(at)),
+           BenchRecord("predict/fps", 1e3 / ms, "fps", dict(at))]  # fmt: skip
+    for stage, values in stages.items():
+        out.append(
+            BenchRecord(f"stage/{stage}_ms", 1e3 * statistics.median(values), "ms", dict(at))
+        )
+    return out
