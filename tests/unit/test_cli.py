@@ -21,11 +21,11 @@ from scenegrasp.config import (
     compose_config,
     config_dir,
 )
-from scenegrasp.grasps import tasks as grasp_tasks
 from scenegrasp.objects.canonical import canonicalize
 from scenegrasp.objects.categories import get_category
 from scenegrasp.objects.grasp_labels import GraspLabels
 from scenegrasp.tasks import generate_objects as dataset_gen
+from scenegrasp.tasks import labels as grasp_tasks
 from scenegrasp.tasks.generate_objects import job as objects_job
 from scenegrasp.utils.bench import BenchRecord
 from scenegrasp.utils.io import atomic_path

@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from scenegrasp.config import compose_config
-from scenegrasp.models.bench_decoder import run_bench_decoder
 from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt, gram_schmidt_norms
 from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig, ShapeGraspOutput
+from scenegrasp.tasks.bench_decoder import run_bench_decoder
 from scenegrasp.utils.bench import BenchRecord
 
 N_SMALL = 64  # decoder points in most tests: the decoder's last layer grows with N
