@@ -7,7 +7,7 @@
 #   scenegrasp pipeline 'extra.stage2=["trainer.max_epochs=30"]'   # quotes: the item has '='
 #
 # A killed pipeline continues with the same command (finished steps are skipped). Each step is
-# a plain scenegrasp command (logged, and kept in pipeline.json); see scenegrasp/pipeline.py.
+# a plain scenegrasp command (logged, and kept in pipeline.json); see scenegrasp/tasks/pipeline.py.
 defaults:
   - paths: default
   - hydra: default

@@ -9,9 +9,9 @@ from pathlib import Path
 import cv2
 import pytest
 
-from scenegrasp import pipeline
 from scenegrasp.config import ConfigError, compose_config
-from scenegrasp.pipeline import PipelineError, plan_steps, run_pipeline
+from scenegrasp.tasks import pipeline
+from scenegrasp.tasks.pipeline import PipelineError, plan_steps, run_pipeline
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")
 
@@ -127,7 +127,7 @@ def test_the_whole_pipeline_on_tiny_data(tiny_object_set, tmp_path):
 
 
 def test_summary_floors_read_the_eval_and_stage1_metrics(tmp_path):
-    from scenegrasp.pipeline import _floor_lines
+    from scenegrasp.tasks.pipeline import _floor_lines
 
     (tmp_path / "eval").mkdir()
     (tmp_path / "stage1").mkdir()

@@ -125,7 +125,7 @@ COMMANDS: tuple[Command, ...] = (
             "re-evaluate a finished training run from its saved config and a checkpoint"),
     Command("predict", None, "predict", "scenegrasp.tasks.predict:run_predict",
             "the trained model on one RGB-D image: poses, shapes, grasps, overlay, 3D scene"),
-    Command("pipeline", None, "pipeline", "scenegrasp.pipeline:run_pipeline",
+    Command("pipeline", None, "pipeline", "scenegrasp.tasks.pipeline:run_pipeline",
             "the whole pipeline on the default data: data, both stages, tables, a prediction"),
     Command("export", None, "export", "scenegrasp.tasks.export:run_export",
             "the trained predictor as ONNX graphs (checked against torch) for onnxruntime"),
