@@ -111,7 +111,7 @@ def tiny_object_set_spec() -> dict:
 def make_scene_root(tmp_path_factory, tiny_object_set):
     """``make(name, *overrides)``: a scene root generated from :func:`tiny_object_set` with
     ``scenes=tiny`` in-process (no contact sheet), plus Hydra ``overrides``; returns its path."""
-    from scenegrasp.scenes.generate import run_generate_scenes
+    from scenegrasp.tasks.generate_scenes import run_generate_scenes
 
     def make(name: str, *overrides: str) -> Path:
         tmp = tmp_path_factory.mktemp(name)

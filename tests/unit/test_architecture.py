@@ -202,6 +202,7 @@ def test_the_checker_sees_an_import_against_the_flow(tmp_path):
 
 #: Old module -> where it moved; the old path must keep every name of the new one.
 MOVED = {
+    "scenegrasp.scenes.generate": "scenegrasp.tasks.generate_scenes",
     "scenegrasp.pipeline": "scenegrasp.tasks.pipeline",
     "scenegrasp.grasps.tasks": "scenegrasp.tasks.labels",
     "scenegrasp.models.bench_decoder": "scenegrasp.tasks.bench_decoder",

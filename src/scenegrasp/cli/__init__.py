@@ -56,7 +56,6 @@ log = logging.getLogger("scenegrasp")
 
 PROG = "scenegrasp"
 
-
 #: exit status when stdout was closed early (128 + SIGPIPE, what a shell shows for a killed
 #: writer of a pipe)
 EXIT_BROKEN_PIPE = 141
@@ -93,9 +92,9 @@ COMMANDS: tuple[Command, ...] = (
             "scenegrasp.tasks.generate_objects:generate_object_set",
             "procedural objects of the six NOCS categories with dense grasp labels"),
     Command("generate", "scenes", "generate_scenes",
-            "scenegrasp.scenes.generate:run_generate_scenes",
+            "scenegrasp.tasks.generate_scenes:run_generate_scenes",
             "synthetic RGB-D table-top scenes in the NOCS layout, with scene grasps"),
-    Command("embed", "objects", "embed_objects", "scenegrasp.models.embed_objects:run_embed_objects",
+    Command("embed", "objects", "embed_objects", "scenegrasp.tasks.embed_objects:run_embed_objects",
             "stage-1 embeddings of a root's obj_models (the stage-2 embedding targets)"),
     Command("eval", None, "eval", "scenegrasp.tasks.eval:run_eval",
             "score predictions on a NOCS-layout split: the paper's tables and plots"),
@@ -106,7 +105,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("bench", "repair", "bench_repair", "scenegrasp.tasks.bench_repair:run_bench_repair",
             "repair broken copies of the procedural objects and compare them with the originals",
             bench=True),
-    Command("figure", "scales", "figure_scales", "scenegrasp.vis.scale_figure:run_figure_scales",
+    Command("figure", "scales", "figure_scales", "scenegrasp.tasks.figure_scales:run_figure_scales",
             "a trained stage-1 model's decoding of one object at several scales (Fig. 4)"),
     Command("bench", "decoder", "bench_decoder",
             "scenegrasp.tasks.bench_decoder:run_bench_decoder",

@@ -56,7 +56,6 @@ _HYDRA_VALUE_FLAGS = frozenset(
 
 _HYDRA_INFO_FLAGS = frozenset({"--info", "-i"})
 
-
 _HYDRA_INFO_CHOICES = frozenset(
     {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
 )

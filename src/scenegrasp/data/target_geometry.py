@@ -13,9 +13,7 @@ from scenegrasp.objects.categories import ID_TO_CATEGORY, get_category
 #: representable on the pixel grid, and a one-pixel-wide mask has a singular covariance.
 MIN_VARIANCE = 1.0
 
-
 _WINDOW_SIGMAS = 6.0
-
 
 _MUG_ID = get_category("mug").nocs_id
 

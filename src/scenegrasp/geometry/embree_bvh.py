@@ -12,7 +12,6 @@ import trimesh
 
 __all__ = ["EmbreeBVH", "require_embree"]
 
-
 # embreex copies a mesh into embree element by element through Python indexing: a row of a
 # 2-D face array costs a view and three numpy scalars, while a tuple in a 1-D object array costs
 # about a fifth of that. The tuples of each (canonical, unchanging) object mesh are made once.

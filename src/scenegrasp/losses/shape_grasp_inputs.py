@@ -33,7 +33,6 @@ BATCH_SPEC: dict[str, tuple[str | int, ...]] = {
 
 _INTEGER_KEYS = ("category", "gt_width_bin")
 
-
 LOSS_BATCH_KEYS = (
     "scale",
     "gt_points",

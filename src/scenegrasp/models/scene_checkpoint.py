@@ -25,7 +25,6 @@ from scenegrasp.utils.checkpoint_io import (
 
 RUNTIME_ONLY_FIELDS = frozenset({"check_inputs"})
 
-
 NET_PREFIX = "net."
 
 

@@ -9,20 +9,15 @@ from scenegrasp.objects.categories import CATEGORIES
 
 FORMAT_VERSION = 1
 
-
 KIND = "scenegrasp.predictions"
-
 
 #: max |R^T R - I| of an accepted rotation (object and grasp rotations)
 ROTATION_TOL = 1e-4
 
-
 #: the predictable classes (1..6)
 CLASS_IDS: tuple[int, ...] = tuple(c.nocs_id for c in CATEGORIES.values())
 
-
 _OBJECT_KEYS = ("class_id", "score", "rotation", "translation", "scale", "size")
-
 
 _SHAPES: dict[str, tuple[str, tuple[int, ...], str]] = {
     # key: (length key, trailing shape, dtype kind: i int, f float, U str)

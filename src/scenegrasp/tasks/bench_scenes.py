@@ -1,6 +1,6 @@
 """``scenegrasp bench scenes``: fully labelled frames per second of the scene generator.
 
-A real generation run (:func:`~scenegrasp.scenes.generate.generate_scenes`, the same code as
+A real generation run (:func:`~scenegrasp.tasks.generate_scenes.generate_scenes`, the same code as
 ``generate scenes``) into a scratch folder of the run: ``scenes`` scenes of
 ``frames_per_scene`` views each, at the configured resolution, with ``workers`` processes. A
 *fully labelled* frame is everything a training frame has on disk: colour, noisy and clean
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, open_dict
 
-from scenegrasp.scenes.generate import SCENE_MARKER, generate_scenes
+from scenegrasp.tasks.generate_scenes import SCENE_MARKER, generate_scenes
 from scenegrasp.utils.bench import BenchRecord, machine_settings
 from scenegrasp.utils.io import read_json
 from scenegrasp.utils.jobs import worker_count

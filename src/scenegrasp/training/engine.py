@@ -23,7 +23,6 @@ log = logging.getLogger(__name__)
 
 METRICS_FORMAT_VERSION = 1
 
-
 #: Config keys whose change between a run and its resumption is expected (not warned about).
 _RESUME_FREE_KEYS = ("paths", "ckpt_path", "trainer.max_epochs", "trainer.max_steps", "logger",
                      "callbacks.progress_bar", "scale_figure", "test", "data.num_workers")  # fmt: skip

@@ -17,7 +17,6 @@ __all__ = [
 _FULL, _FIRST, _MIDDLE, _LAST = 1, 2, 3, 4  # a record chunk's type
 _BLOCK = 32768
 
-
 _HEADER = 7  # both the file header (":W&B", magic, version) and each record's (crc, len, type)
 
 

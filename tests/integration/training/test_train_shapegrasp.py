@@ -424,8 +424,9 @@ def test_cli_lists_the_train_command(capsys):
 
 def test_embed_objects_encodes_every_model_with_the_checkpoint(trained, object_root, tmp_path):
     from scenegrasp.data.scene_data import load_embeddings, load_embeddings_meta
-    from scenegrasp.models.embed_objects import model_points, run_embed_objects
+    from scenegrasp.models.embed_objects import model_points
     from scenegrasp.objects.mesh_io import NocsObjModels
+    from scenegrasp.tasks.embed_objects import run_embed_objects
 
     ckpt = trained["run_dir"] / trained["summary"]["best_checkpoint"]
     cfg = compose_config("embed_objects", [f"checkpoint={ckpt}", f"root={object_root}",
@@ -450,7 +451,7 @@ def test_embed_objects_encodes_every_model_with_the_checkpoint(trained, object_r
 
 
 def test_figure_scales_from_a_checkpoint(trained, object_root, tmp_path):
-    from scenegrasp.vis.scale_figure import run_figure_scales
+    from scenegrasp.tasks.figure_scales import run_figure_scales
 
     ckpt = trained["run_dir"] / trained["summary"]["best_checkpoint"]
     out = tmp_path / "fig.png"

@@ -12,8 +12,8 @@ from scenegrasp.config import ConfigError, compose_config
 from scenegrasp.evaluation.run import evaluate_split
 from scenegrasp.evaluation.stage1_in_scene import Stage1InScene, stage1_frame
 from scenegrasp.gripper import grasp_params_from_pose
-from scenegrasp.models.embed_objects import run_embed_objects
 from scenegrasp.nocs.root import NocsRoot
+from scenegrasp.tasks.embed_objects import run_embed_objects
 
 pytestmark = pytest.mark.usefixtures("clean_run_env")
 

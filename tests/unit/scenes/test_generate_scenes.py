@@ -16,10 +16,15 @@ from scenegrasp.nocs.pose_recovery import recover_instance_pose
 from scenegrasp.nocs.root import NocsRoot
 from scenegrasp.objects.categories import ID_TO_CATEGORY
 from scenegrasp.objects.object_set import ObjectSet
-from scenegrasp.scenes.generate import MANIFEST_NAME, SCENE_MARKER, SceneTask, run_generate_scenes
 from scenegrasp.scenes.grasps import SceneGrasps
 from scenegrasp.scenes.layout import ObjectPool
 from scenegrasp.scenes.synthesize import SceneConfig, SceneSynthesizer
+from scenegrasp.tasks.generate_scenes import (
+    MANIFEST_NAME,
+    SCENE_MARKER,
+    SceneTask,
+    run_generate_scenes,
+)
 from scenegrasp.utils.io import read_json
 
 FRAME_FILES = ("color.png", "depth.png", "depth_clean.png", "mask.png", "coord.png", "meta.txt",

@@ -31,9 +31,7 @@ class _ObjectModel:
 
 _MEMORY_CACHE: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}  # key -> (verts, faces)
 
-
 _MEMORY_CACHE_SIZE = 512  # objects per process
-
 
 _CACHE_STATS: Counter[str] = Counter()  # "computed", "memory", "disk": for tests and logs
 

@@ -12,25 +12,19 @@ from scenegrasp.encoding.rotation import rotation_channels
 
 PRESETS: tuple[str, ...] = ("paper", "fast")
 
-
 #: What an anchored scale channel is relative to (``scale_encoding``).
 SCALE_ENCODINGS: tuple[str, ...] = ("class_prior", "apparent")
-
 
 #: What the NOCS-map fit gives a detection (``nocs_pose``).
 NOCS_POSES: tuple[str, ...] = ("rotation", "all")
 
-
 #: How the embedding channels start (:class:`SceneGraspNetConfig`).
 EMBEDDING_STARTS: tuple[str, ...] = ("mean", "class_mean", "random")
-
 
 #: Where a detection's class is read (:class:`SceneGraspNetConfig`).
 CLASS_HEADS: tuple[str, ...] = ("segmentation", "cell")
 
-
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
-
 
 IMAGENET_STD = (0.229, 0.224, 0.225)
 

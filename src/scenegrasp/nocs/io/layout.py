@@ -13,19 +13,14 @@ from scenegrasp.config import ScenegraspError
 #: Value of a "no reading" pixel in NOCS CAMERA's 3-channel depth.
 BGR8_NO_READING = 32001
 
-
 #: A millimetre depth whose non-zero readings are all below this looks like metres.
 METRES_SUSPECT_MM = 20
 
-
 LABEL_FORMAT_VERSION = 1
-
 
 DEPTH_ENCODINGS = ("uint16", "bgr8")
 
-
 META_FORMATS = ("camera", "real")
-
 
 #: File name suffixes of a frame (after ``<prefix>``).
 FRAME_SUFFIXES = {
@@ -40,7 +35,6 @@ FRAME_SUFFIXES = {
 
 
 _META_FIELDS = {"camera": 4, "real": 3}
-
 
 _META_HELP = {
     "camera": "inst_id cls_id synset model_id",

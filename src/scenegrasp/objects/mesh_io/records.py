@@ -16,12 +16,9 @@ from scenegrasp.objects.remesh import RepairReport
 
 SUPPORTED_SUFFIXES: tuple[str, ...] = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 
-
 RepairMode = bool | Literal["hull", "winding", "manifold", "meshfix"]
 
-
 _REPAIR_MODES = (True, False, "hull", "winding", "manifold", "meshfix")
-
 
 _REPAIR_HINT = "repair must be True, False, 'winding', 'manifold', 'meshfix' or 'hull'"
 
@@ -35,7 +32,6 @@ def is_repair_mode(repair: object) -> bool:
 # dimensions above which a warning is logged (the NOCS maps are defined with the .txt norm).
 REAL_BBOX_MISMATCH_TOL = 1e-2
 
-
 _AXES: dict[str, np.ndarray] = {
     "x": np.array([1.0, 0.0, 0.0]),
     "y": np.array([0.0, 1.0, 0.0]),
@@ -45,7 +41,6 @@ _AXES: dict[str, np.ndarray] = {
 
 _NOCS_SPLITS: tuple[str, ...] = ("train", "val", "real_train", "real_test")
 
-
 _EXPECTED_LAYOUT = (
     "expected an obj_models root containing train/<synset>/<model_id>/model.obj, "
     "val/<synset>/<model_id>/model.obj, real_train/<name>.obj (+ <name>.txt) and/or "
@@ -54,7 +49,6 @@ _EXPECTED_LAYOUT = (
 
 
 _AXIS_NAME = re.compile(r"^([+-]?)([xyz])$")
-
 
 _SIMPLE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 

@@ -10,9 +10,7 @@ import trimesh
 
 _NUDGE = np.array([0.31, 0.17, 0.23])  # fixed and generic, so that retries are deterministic
 
-
 _NUDGES = (0.0, 1e-5, 2e-5, 4e-5)  # offsets of the later parts, relative to the size
-
 
 # the height below which a face counts as degenerate here, relative to the size: trimesh (and
 # so repair_mesh) drops faces lower than 1e-8 at unit size

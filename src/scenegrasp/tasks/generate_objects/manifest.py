@@ -28,9 +28,7 @@ if TYPE_CHECKING:
 
 MANIFEST_FORMAT_VERSION = 1
 
-
 MANIFEST_KIND = "scenegrasp.object_set"
-
 
 MANIFEST_NAME = "manifest.json"
 

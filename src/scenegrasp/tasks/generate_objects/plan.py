@@ -21,14 +21,11 @@ from scenegrasp.tasks.generate_objects.manifest import MANIFEST_FORMAT_VERSION
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 
-
 SCALE_DISTRIBUTIONS: tuple[str, ...] = ("uniform", "stratified", "loguniform")
-
 
 # The scales are drawn from np.random.default_rng([seed, SCALE_STREAM]): derived from the
 # instance seed, but not the same stream as the one the shape generator draws from.
 SCALE_STREAM = 1
-
 
 # An instance whose shape cannot be built is rebuilt from derived seeds (build_seed) this many
 # times before it counts as failed; its scales and labeller seed stay those of its own seed.
