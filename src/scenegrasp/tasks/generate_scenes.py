@@ -46,7 +46,7 @@ from scenegrasp.objects.object_set import ObjectSet
 from scenegrasp.scenes.layout import ObjectPool
 from scenegrasp.scenes.synthesize import SceneConfig, SceneSynthesizer
 from scenegrasp.utils.io import read_json, stable_hash, write_json_atomic, write_resolved_config
-from scenegrasp.utils.jobs import out_dir_lock, thread_limits, utc_now, worker_count
+from scenegrasp.utils.jobs import changed_keys, out_dir_lock, thread_limits, utc_now, worker_count
 from scenegrasp.utils.worker_lifetime import with_parent_watch
 
 __all__ = [
@@ -181,15 +181,6 @@ def _hashed_config(cfg: DictConfig, object_set: ObjectSet) -> dict[str, Any]:
             "objects_config_hash": object_set.config_hash}  # fmt: skip
 
 
-def _diff_keys(old: Any, new: Any, prefix: str = "") -> list[str]:
-    if isinstance(old, dict) and isinstance(new, dict):
-        out: list[str] = []
-        for key in sorted(set(old) | set(new)):
-            out += _diff_keys(old.get(key), new.get(key), f"{prefix}{key}.")
-        return out
-    return [] if old == new else [prefix.rstrip(".")]
-
-
 def _check_previous(
     out_dir: Path, config_hash: str, hashed: dict[str, Any], overwrite: bool
 ) -> None:
@@ -203,7 +194,7 @@ def _check_previous(
     if old.get("config_hash") == config_hash:
         return
     if not overwrite:
-        keys = _diff_keys(old.get("config", {}), hashed) or ["(unreadable manifest)"]
+        keys = changed_keys(old.get("config", {}), hashed) or ["(unreadable manifest)"]
         raise ConfigError(
             f"{out_dir} holds scenes made with another config (differs in {', '.join(keys)}); "
             "pass overwrite=true to replace them, or choose another out_dir"

@@ -171,3 +171,18 @@ def worker_count(value: Any) -> int:
             f"workers must be null (all CPUs), 0 (in-process) or positive, got {value!r}"
         )
     return value
+
+
+def changed_keys(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """The dotted keys where two (nested) configs differ, sorted; a key on one side only counts
+    as changed. What a job names when it refuses to resume into a folder of another config."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for key in sorted(set(old) | set(new), key=str):
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key not in old or key not in new:
+                out.append(name)
+            else:
+                out += changed_keys(old[key], new[key], name)
+        return out
+    return [] if old == new else [prefix or "(root)"]

@@ -18,7 +18,7 @@ from scenegrasp.utils.io import (
     read_json,
     write_json_atomic,
 )
-from scenegrasp.utils.jobs import utc_now
+from scenegrasp.utils.jobs import changed_keys, utc_now
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +124,7 @@ def _load_previous(
         return {}
     if manifest.get("config_hash") == config_hash:
         return {item["instance_id"]: item for item in manifest.get("items", [])}
-    changed = _diff_keys(manifest.get("config", {}), hashed)
+    changed = changed_keys(manifest.get("config", {}), hashed)
     raise ConfigError(
         f"{out_dir} holds an object set made with another config (config hash "
         f"{manifest.get('config_hash')} there, {config_hash} now; changed: "
@@ -173,16 +173,3 @@ class _Manifest:
                 "items": items,
             },
         )
-
-
-def _diff_keys(old: Any, new: Any, prefix: str = "") -> list[str]:
-    if isinstance(old, dict) and isinstance(new, dict):
-        out = []
-        for key in sorted(set(old) | set(new), key=str):
-            name = f"{prefix}.{key}" if prefix else str(key)
-            if key not in old or key not in new:
-                out.append(name)
-            else:
-                out += _diff_keys(old[key], new[key], name)
-        return out
-    return [] if old == new else [prefix or "(root)"]
