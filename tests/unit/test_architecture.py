@@ -162,8 +162,8 @@ def test_every_package_has_a_layer():
 
 def _shim_edges() -> set[tuple[str, str]]:
     """(old, new) of every moved module: its shim at the old path may import the new home."""
-    short = lambda name: name.removeprefix("scenegrasp.")  # noqa: E731
-    return {(short(old), short(new)) for old, new in MOVED.items()}
+    prefix = "scenegrasp."
+    return {(old.removeprefix(prefix), new.removeprefix(prefix)) for old, new in MOVED.items()}
 
 
 def test_imports_flow_from_high_layers_to_low_ones():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -55,10 +54,6 @@ def save_embeddings(
     """
     path = Path(path)
     checked = _check_embeddings(mapping, f"embeddings for {path}")
-    try:
-        json.dumps(dict(meta or {}), allow_nan=False)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"embeddings for {path}: meta is not JSON-serialisable: {err}") from err
     ids = sorted(checked)
     arrays = {"model_ids": np.array(ids, dtype=np.str_),
               "embeddings": np.stack([checked[i] for i in ids])}  # fmt: skip
