@@ -17,7 +17,8 @@ task_name: bench_predict
 
 presets: [fast, paper]             # scene-network presets (conf/scene_net)
 sizes: [[480, 640], [240, 320]]    # [height, width]; 240 is padded to 256 for the network
-backends: [torch, onnxruntime]
+backends: [torch, onnxruntime, openvino]   # also torch_compile (compiles each size first: minutes)
+precisions: [fp32, int8]           # of the onnxruntime / openvino scene network (torch: fp32)
 ks: [1, 10]                        # objects per frame (planted)
 repeats: 10                        # medians over this many predict() calls
 warmup: 2
@@ -26,4 +27,5 @@ channels_last: true                # torch network in channels-last memory forma
 n_points: 1024                     # N of the random stage-1 decoder (experiment=stage1_cpu's)
 shape_checkpoint: null             # a trained stage-1 model instead (its N)
 scene_checkpoint: null             # a trained stage-2 model instead (give its one preset)
+export_dir: null                   # a `scenegrasp export` folder: its graphs, source checkpoints and Table I
 seed: 0

@@ -20,6 +20,8 @@ task_name: predict
 scene_checkpoint: null     # the stage-2 checkpoint (required)
 shape_checkpoint: null     # the stage-1 checkpoint; null: the one the stage-2 run names
 onnx_dir: null             # instead of the checkpoints: a `scenegrasp export` folder (onnxruntime)
+runtime: onnxruntime       # with onnx_dir: onnxruntime | openvino
+precision: fp32            # with onnx_dir: fp32 | int8 (an export made with precision=int8)
 # input: a NOCS-layout frame prefix (<prefix>_color.png, _depth.png, K from _label.json or
 # intrinsics) ...
 frame: null

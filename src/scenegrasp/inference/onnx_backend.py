@@ -1,11 +1,13 @@
-"""The predictor's two networks on onnxruntime (graphs from :mod:`.onnx_export`).
+"""The predictor's two networks on onnxruntime or OpenVINO (graphs from :mod:`.onnx_export`).
 
 :class:`OnnxSceneNet` and :class:`OnnxShapeDecoder` stand in for the torch
 :class:`~scenegrasp.models.scene_net.network.SceneGraspNet` and
 :class:`~scenegrasp.models.shape_grasp_ae.ShapeGraspAE` inside
 :class:`~scenegrasp.inference.predictor.Predictor`: the same call signatures, torch tensors in
 and out (CPU), so peak finding, decoding and the camera handling are the same code for both
-backends. :func:`read_manifest` checks an export folder before anything is loaded.
+backends. :func:`read_manifest` checks an export folder before anything is loaded; a folder
+exported with ``precision=int8`` also holds the int8 scene network (:mod:`.quantize`), which
+``precision="int8"`` loads.
 """
 
 from __future__ import annotations
@@ -30,10 +32,23 @@ from scenegrasp.inference.onnx_format import (
     net_outputs,
     open_session,
 )
+from scenegrasp.inference.runtimes import open_graph
 from scenegrasp.models.components.shape_grasp_decoder import ShapeGraspOutput
 from scenegrasp.models.scene_net.network import SceneGraspNetConfig, check_scene_inputs
 
-__all__ = ["DecoderInfo", "OnnxSceneNet", "OnnxShapeDecoder", "open_session", "read_manifest"]
+__all__ = [
+    "PRECISIONS",
+    "DecoderInfo",
+    "OnnxSceneNet",
+    "OnnxShapeDecoder",
+    "load_onnx_networks",
+    "open_session",
+    "read_manifest",
+    "scene_net_file",
+]
+
+#: ``fp32``: the exported graph; ``int8``: its statically quantised copy (``precision=int8``)
+PRECISIONS = ("fp32", "int8")
 
 
 def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
@@ -60,20 +75,37 @@ def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
     return dict(manifest)
 
 
+def scene_net_file(manifest: Mapping[str, Any], precision: str, folder: Path) -> Path:
+    """The scene-network graph of ``precision`` in an export folder (checked to exist)."""
+    if precision not in PRECISIONS:
+        raise OnnxExportError(f"unknown precision {precision!r}; choose from {PRECISIONS}")
+    if precision == "fp32":
+        return folder / str(manifest["scene_net"])
+    quantized = manifest.get("int8")
+    if not isinstance(quantized, Mapping) or not (folder / str(quantized["scene_net"])).is_file():
+        raise OnnxExportError(
+            f"{folder} has no int8 scene network: export with `scenegrasp export precision=int8 "
+            "calibration_root=<scene root>`"
+        )
+    return folder / str(quantized["scene_net"])
+
+
 class OnnxSceneNet:
     """The scene network on onnxruntime: ``net(rgb, depth) -> {heatmap, segmentation,
     embedding, pose}`` like :meth:`SceneGraspNet.forward` (without the training-only maps).
 
     Args:
         path: ``scene_net.onnx``; ``config``: the network config it was exported from.
-        threads: intra-op threads (``None``: onnxruntime's default).
+        threads: intra-op threads (``None``: the runtime's default).
+        runtime: ``onnxruntime`` or ``openvino`` (:mod:`.runtimes`).
     """
 
     def __init__(self, path: str | os.PathLike[str], config: SceneGraspNetConfig,
-                 threads: int | None = None,
-                 scale_prior: Sequence[float] | None = None) -> None:  # fmt: skip
+                 threads: int | None = None, scale_prior: Sequence[float] | None = None,
+                 runtime: str = "onnxruntime") -> None:  # fmt: skip
         self.config = config
-        self.session = open_session(path, threads)
+        self.runtime = runtime
+        self.session = open_graph(path, runtime, threads)
         self.scale_prior = None if scale_prior is None else torch.tensor(scale_prior)
 
     def pose_decoding(self, depth: Tensor, intrinsics: Tensor) -> PoseAnchor | None:
@@ -107,11 +139,11 @@ class OnnxShapeDecoder:
     :class:`~scenegrasp.models.components.shape_grasp_decoder.ShapeGraspOutput`."""
 
     def __init__(self, path: str | os.PathLike[str], info: DecoderInfo,
-                 threads: int | None = None) -> None:  # fmt: skip
+                 threads: int | None = None, runtime: str = "onnxruntime") -> None:  # fmt: skip
         self.config = info
-        self.session = open_session(path, threads)
+        self.session = open_graph(path, runtime, threads)
         #: the graph takes NOCS class ids (a decoder with a category x scale grasp prior)
-        self.takes_category = "category" in {i.name for i in self.session.get_inputs()}
+        self.takes_category = "category" in self.session.input_names
 
     def decode(
         self, embedding: Tensor, scale: Tensor, category: Tensor | None = None
@@ -139,9 +171,11 @@ class OnnxShapeDecoder:
                                 max_width=self.config.max_width)  # fmt: skip
 
 
-def load_onnx_networks(directory: str | os.PathLike[str], threads: int | None = None
+def load_onnx_networks(directory: str | os.PathLike[str], threads: int | None = None,
+                       runtime: str = "onnxruntime", precision: str = "fp32"
                        ) -> tuple[OnnxSceneNet, OnnxShapeDecoder, Mapping[str, Any]]:  # fmt: skip
-    """The two sessions of an export folder and its manifest."""
+    """The two networks of an export folder on ``runtime`` (the scene network at
+    ``precision``; the decoder stays fp32) and its manifest."""
     from scenegrasp.config import dataclass_from_config
 
     folder = Path(directory)
@@ -151,7 +185,7 @@ def load_onnx_networks(directory: str | os.PathLike[str], threads: int | None = 
     config = dataclass_from_config(SceneGraspNetConfig, saved, "net_config")
     decoder = manifest["decoder"]
     info = DecoderInfo(int(decoder["embedding_dim"]), float(decoder["max_width"]))
-    net = OnnxSceneNet(folder / manifest["scene_net"], config, threads,
-                       manifest.get("scale_prior"))  # fmt: skip
-    shape = OnnxShapeDecoder(folder / manifest["shape_decoder"], info, threads)
+    net = OnnxSceneNet(scene_net_file(manifest, precision, folder), config, threads,
+                       manifest.get("scale_prior"), runtime)  # fmt: skip
+    shape = OnnxShapeDecoder(folder / manifest["shape_decoder"], info, threads, runtime)
     return net, shape, manifest

@@ -252,16 +252,19 @@ class Predictor:
         directory: str | os.PathLike[str],
         *,
         threads: int | None = None,
+        runtime: str = "onnxruntime",
+        precision: str = "fp32",
         train_camera: TrainingCamera | None = None,
         **kwargs: Any,
     ) -> Predictor:
-        """The predictor on onnxruntime from a ``scenegrasp export`` folder (its
-        ``export.json``: network config, training camera and peak-finding settings of the
-        exported predictor; ``kwargs`` override the settings). ``threads``: onnxruntime
-        intra-op threads (``None``: one per core)."""
+        """The predictor on onnxruntime or OpenVINO (``runtime``) from a ``scenegrasp export``
+        folder (its ``export.json``: network config, training camera and peak-finding settings
+        of the exported predictor; ``kwargs`` override the settings). ``precision``: ``fp32``,
+        or ``int8`` for the quantised scene network of an export made with
+        ``precision=int8``. ``threads``: intra-op threads (``None``: one per core)."""
         from scenegrasp.inference.onnx_backend import load_onnx_networks
 
-        net, decoder, manifest = load_onnx_networks(directory, threads)
+        net, decoder, manifest = load_onnx_networks(directory, threads, runtime, precision)
         saved = manifest.get("train_camera")
         camera = train_camera
         if camera is None and isinstance(saved, Mapping):
@@ -322,16 +325,23 @@ class Predictor:
                 K[0, 0], K[1, 1], round(100 * FOCAL_TOLERANCE), train.K[0, 0], train.K[1, 1],
             )  # fmt: skip
 
-    def network_outputs(self, prepared: PreparedInput) -> dict[str, Tensor]:
-        """The network's maps for a prepared image (padded to 32, cropped back), batch 1."""
+    def network_inputs(self, prepared: PreparedInput) -> tuple[Tensor, Tensor]:
+        """A prepared image as the network takes it: (1, 3, H', W') RGB and (1, 1, H', W')
+        depth on the device, zero-padded to multiples of 32 (also the quantiser's calibration
+        frames, :mod:`~scenegrasp.inference.quantize`)."""
         rgb = torch.from_numpy(np.ascontiguousarray(prepared.rgb)).permute(2, 0, 1)[None]
         depth = torch.from_numpy(np.ascontiguousarray(prepared.depth))[None, None]
-        h, w = prepared.depth.shape
         rgb = _pad_to(rgb.to(self.device), SIZE_DIVISOR)
         depth = _pad_to(depth.to(self.device), SIZE_DIVISOR)
         if self.channels_last:
             rgb = rgb.contiguous(memory_format=torch.channels_last)
             depth = depth.contiguous(memory_format=torch.channels_last)
+        return rgb, depth
+
+    def network_outputs(self, prepared: PreparedInput) -> dict[str, Tensor]:
+        """The network's maps for a prepared image (padded to 32, cropped back), batch 1."""
+        rgb, depth = self.network_inputs(prepared)
+        h, w = prepared.depth.shape
         with torch.inference_mode():
             outputs = self.net(rgb, depth)
         return _crop_outputs(outputs, h, w)

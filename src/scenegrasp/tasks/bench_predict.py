@@ -1,23 +1,32 @@
 """``scenegrasp bench predict``: end-to-end frames per second of the predictor (``conf/bench_predict.yaml``).
 
-For every scene-network preset x image size x backend (torch eager, onnxruntime) x object
-count K, :meth:`~scenegrasp.inference.predictor.Predictor.predict` runs on one synthetic RGB-D
-frame: image in, every object's camera-frame shape and grasps out. Timed per call (median of
+For every scene-network preset x image size x backend x precision x object count K,
+:meth:`~scenegrasp.inference.predictor.Predictor.predict` runs on one synthetic RGB-D frame:
+image in, every object's camera-frame shape and grasps out. Timed per call (median of
 ``repeats`` after ``warmup``), with the predictor's stage breakdown: ``prepare`` (input checks,
 padding), ``network``, ``peaks``, ``decode`` (the stage-1 decoder, all K objects in one batch),
 ``transforms`` (camera-frame points and grasp poses, to numpy).
 
-**Weights and K.** The cost of a forward pass does not depend on the weights, so the networks
-are randomly initialised (or ``scene_checkpoint`` / ``shape_checkpoint`` give trained ones).
-To time exactly K objects whatever the weights, :class:`PlantedPeaks` wraps the network and
-overwrites its heatmap with K peaks (and makes their class and scale valid) before the rest of
-the pipeline runs: the planting, well under a millisecond, is counted in ``network``. The bench
-checks that K objects came out.
+**Backends.** ``torch`` (eager, channels-last with ``channels_last``), ``torch_compile``
+(``torch.compile``; each new image size compiles first, outside the timing), ``onnxruntime``
+and ``openvino`` (both on the exported ONNX graphs, :mod:`~scenegrasp.inference.runtimes`).
+The graph runtimes run each of ``precisions``: ``fp32``, and ``int8``, the scene network
+quantised by :mod:`~scenegrasp.inference.quantize` (the decoder stays fp32).
+
+**Weights, K and accuracy.** The cost of a forward pass does not depend on the weights, so the
+networks are randomly initialised and int8 is calibrated on synthetic frames, unless
+``export_dir`` names a ``scenegrasp export`` folder: then its graphs are timed, torch runs the
+checkpoint it was exported from, and the Table I its export check measured for each backend x
+precision (``export.json``) is reported beside the speed (``accuracy/*`` records). To time exactly
+K objects whatever the weights, :class:`PlantedPeaks` wraps the network and overwrites its heatmap
+with K peaks (and makes their class and scale valid) before the rest of the pipeline runs: the
+planting, well under a millisecond, is counted in ``network``. The bench checks that K objects
+came out.
 
 **What bounds it.** Each (preset, size) also gets its FLOPs per frame (the network's conv and
 linear layers, :mod:`~scenegrasp.models.scene_net.flops`) and the machine's measured matmul
 GFLOP/s (a 2048 x 2048 fp32 matmul with the same threads): their ratio is the frame rate the
-network alone could reach at that efficiency.
+network alone could reach at that efficiency (the fp32 roofline).
 
 An image size not divisible by 32 (e.g. 320 x 240) is zero-padded to the next multiple (320 x
 256) for the network, as the predictor does for a camera with no known training camera.
@@ -47,7 +56,9 @@ __all__ = ["PlantedPeaks", "matmul_gflops", "run_bench_predict", "synthetic_fram
 
 log = logging.getLogger("scenegrasp")
 
-BACKENDS = ("torch", "onnxruntime")
+BACKENDS = ("torch", "torch_compile", "onnxruntime", "openvino")
+GRAPH_BACKENDS = ("onnxruntime", "openvino")
+PRECISIONS = ("fp32", "int8")
 STAGES = ("prepare", "network", "peaks", "decode", "transforms")
 
 
@@ -126,12 +137,32 @@ def matmul_gflops(threads: int, size: int = 2048, repeats: int = 5) -> float:
     return 2.0 * size**3 / statistics.median(times) / 1e9
 
 
+def _export_source(cfg: DictConfig) -> dict[str, Any]:
+    """The checkpoints an ``export_dir`` folder was exported from (``export.json``)."""
+    from scenegrasp.inference.onnx_backend import read_manifest
+
+    return dict(read_manifest(str(cfg.export_dir)).get("source") or {})
+
+
+def _checkpoint(cfg: DictConfig, key: str) -> str | None:
+    """``cfg.<key>``, else (with ``export_dir``) the export's source checkpoint."""
+    if cfg.get(key):
+        return str(cfg[key])
+    return _export_source(cfg).get(key) if cfg.get("export_dir") else None
+
+
 def _shape_model(cfg: DictConfig) -> Any:
     from scenegrasp.models.shape_grasp_ae import ShapeGraspAE, ShapeGraspAEConfig
     from scenegrasp.models.shape_grasp_module import load_shapegrasp_checkpoint
 
-    if cfg.get("shape_checkpoint"):
-        return load_shapegrasp_checkpoint(str(cfg.shape_checkpoint)).model.eval()
+    shape = _checkpoint(cfg, "shape_checkpoint")
+    if shape is None and cfg.get("export_dir"):  # the stage-1 run the stage-2 one names
+        from scenegrasp.inference.predictor import Predictor
+
+        scene = _checkpoint(cfg, "scene_checkpoint")
+        return Predictor.from_checkpoint(str(scene)).autoencoder
+    if shape is not None:
+        return load_shapegrasp_checkpoint(shape).model.eval()
     return ShapeGraspAE(ShapeGraspAEConfig(n_points=int(cfg.n_points))).eval()
 
 
@@ -139,8 +170,9 @@ def _scene_net(cfg: DictConfig, preset: str) -> Any:
     from scenegrasp.models.scene_module import load_scene_net
     from scenegrasp.models.scene_net.network import SceneGraspNet, preset_config
 
-    if cfg.get("scene_checkpoint"):
-        return load_scene_net(str(cfg.scene_checkpoint))[0].eval()
+    scene = _checkpoint(cfg, "scene_checkpoint")
+    if scene is not None:
+        return load_scene_net(scene)[0].eval()
     try:
         config = preset_config(preset)
     except ValueError as exc:
@@ -148,36 +180,96 @@ def _scene_net(cfg: DictConfig, preset: str) -> Any:
     return SceneGraspNet(config).eval()
 
 
-def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, preset: str
-              ) -> dict[str, tuple[Any, Any]]:  # fmt: skip
-    result: dict[str, tuple[Any, Any]] = {}
+def _accuracy_records(cfg: DictConfig, where: Mapping[str, Any]) -> list[BenchRecord]:
+    """Table I of the export check (``export.json``) per backend x precision."""
+    from scenegrasp.evaluation.export_check import TABLE1_METRICS
+    from scenegrasp.inference.onnx_backend import read_manifest
+
+    check = read_manifest(str(cfg.export_dir)).get("table1")
+    if not check:
+        log.warning("%s has no Table-I check (export with check.root=...): speed without "
+                    "accuracy", cfg.export_dir)  # fmt: skip
+        return []
+    records = []
+    for name, row in check["results"].items():
+        backend, _, precision = name.partition("/")
+        at = {
+            **where,
+            "backend": backend,
+            "precision": precision or "fp32",
+            "frames": int(row["frames"]),
+            "root": check["root"],
+            "split": check["split"],
+        }
+        records += [BenchRecord(f"accuracy/{m}", row[m], "%", dict(at)) for m in TABLE1_METRICS]
+    return records
+
+
+def _graphs(cfg: DictConfig, net: Any, ae: Any, folder: Path, size: tuple[int, int]
+            ) -> dict[str, Path]:  # fmt: skip
+    """The scene network per precision and the decoder (``"decoder"``) as ONNX files: the
+    ``export_dir`` folder's, or exported (and quantised on synthetic frames) into ``folder``."""
+    from scenegrasp.inference.onnx_backend import read_manifest, scene_net_file
+    from scenegrasp.inference.onnx_export import export_decoder, export_scene_net
+    from scenegrasp.inference.quantize import quantize_scene_net
+
+    precisions = [str(p) for p in cfg.precisions]
+    if cfg.get("export_dir"):
+        export = Path(str(cfg.export_dir))
+        manifest = read_manifest(export)
+        files = {p: scene_net_file(manifest, p, export) for p in precisions}
+        return {**files, "decoder": export / str(manifest["shape_decoder"])}
+    files = {"fp32": export_scene_net(net, folder / "scene_net.onnx"),
+             "decoder": export_decoder(ae, folder / "shape_decoder.onnx")}  # fmt: skip
+    if "int8" in precisions:
+        h, w = (math.ceil(x / 32) * 32 for x in size)
+        frames = []
+        for seed in range(4):
+            rgb, depth, _ = synthetic_frame(h, w, seed)
+            frames.append({"rgb": (rgb.transpose(2, 0, 1)[None] / 255.0).astype(np.float32),
+                           "depth": depth[None, None]})  # fmt: skip
+        files["int8"] = folder / "scene_net_int8.onnx"
+        quantize_scene_net(files["fp32"], files["int8"], frames)
+    return files
+
+
+def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, preset: str,
+              size: tuple[int, int]) -> dict[tuple[str, str], tuple[Any, Any]]:  # fmt: skip
+    """(backend, precision) -> (scene network, decoder) for the predictor."""
+    result: dict[tuple[str, str], tuple[Any, Any]] = {}
+    unknown = sorted({str(b) for b in cfg.backends} - set(BACKENDS))
+    bad_precisions = sorted({str(p) for p in cfg.precisions} - set(PRECISIONS))
+    if unknown or bad_precisions:
+        raise ConfigError(f"backends from {BACKENDS} and precisions from {PRECISIONS}, got "
+                          f"unknown {unknown + bad_precisions}")  # fmt: skip
+    graphs: dict[str, Path] = {}
     for backend in cfg.backends:
         if backend == "torch":
-            result["torch"] = (net, ae)
-        elif backend == "onnxruntime":
+            result[("torch", "fp32")] = (net, ae)
+        elif backend == "torch_compile":
+            result[("torch_compile", "fp32")] = (_compiled(net), ae)
+        else:
             from scenegrasp.inference.onnx_backend import (
                 DecoderInfo,
                 OnnxSceneNet,
                 OnnxShapeDecoder,
             )
-            from scenegrasp.inference.onnx_export import export_decoder, export_scene_net
 
-            folder = tmp / preset
-            export_scene_net(net, folder / "scene_net.onnx")
-            export_decoder(ae, folder / "shape_decoder.onnx")
+            graphs = graphs or _graphs(cfg, net, ae, tmp / preset, size)
             info = DecoderInfo(int(ae.config.embedding_dim), float(ae.decoder.max_width))
-            result["onnxruntime"] = (
-                OnnxSceneNet(
-                    folder / "scene_net.onnx",
-                    net.config,
-                    threads,
-                    net.scale_prior.tolist() if net.uses_scale_prior else None,
-                ),
-                OnnxShapeDecoder(folder / "shape_decoder.onnx", info, threads),
-            )
-        else:
-            raise ConfigError(f"unknown backend {backend!r}; choose from {BACKENDS}")
+            prior = net.scale_prior.tolist() if net.uses_scale_prior else None
+            decoder = OnnxShapeDecoder(graphs["decoder"], info, threads, backend)
+            for precision in cfg.precisions:
+                scene = OnnxSceneNet(graphs[precision], net.config, threads, prior, backend)
+                result[(backend, str(precision))] = (scene, decoder)
     return result
+
+
+def _compiled(net: Any) -> Any:
+    """``torch.compile(net)`` keeping what the predictor reads of the network."""
+    compiled = torch.compile(net)
+    compiled.config = net.config  # type: ignore[attr-defined]
+    return compiled
 
 
 def _time_predict(predictor: Predictor, frame: tuple[np.ndarray, np.ndarray, np.ndarray], k: int,
@@ -222,8 +314,9 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
         raise ConfigError("repeats >= 1, warmup >= 0 and ks of positive counts are required")
     sizes = _sizes(cfg.sizes)
     presets = [str(p) for p in cfg.presets]
-    if cfg.get("scene_checkpoint") and len(presets) != 1:
-        raise ConfigError("with scene_checkpoint give the one preset it was trained with")
+    if (cfg.get("scene_checkpoint") or cfg.get("export_dir")) and len(presets) != 1:
+        raise ConfigError("with scene_checkpoint or export_dir give the one preset it was trained "
+                          "with")  # fmt: skip
     saved_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     torch.manual_seed(int(cfg.seed))
@@ -240,7 +333,9 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
         with tempfile.TemporaryDirectory(prefix="bench_predict_") as tmp:
             for preset in presets:
                 net = _scene_net(cfg, preset)
-                backends = _backends(cfg, net, ae, threads, Path(tmp), preset)
+                backends = _backends(cfg, net, ae, threads, Path(tmp), preset, sizes[0])
+                if cfg.get("export_dir"):
+                    records += _accuracy_records(cfg, {**base, "preset": preset})
                 for height, width in sizes:
                     gflop = _network_gflop(net, height, width)
                     where = {**base, "preset": preset, "size": f"{width}x{height}"}
@@ -248,7 +343,7 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
                     records.append(BenchRecord("network/bound_fps", gflops / gflop, "fps",
                                                dict(where)))  # fmt: skip
                     frame = synthetic_frame(height, width, int(cfg.seed))
-                    for backend, (scene_net, decoder) in backends.items():
+                    for (backend, precision), (scene_net, decoder) in backends.items():
                         medians = {}
                         for k in ks:
                             predictor = Predictor(
@@ -259,16 +354,16 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
                             totals, stages = _time_predict(predictor, frame, k, repeats, warmup)
                             ms = 1e3 * statistics.median(totals)
                             medians[k] = ms
-                            at = {**where, "backend": backend, "k": k}
+                            at = {**where, "backend": backend, "precision": precision, "k": k}
                             records += _records(at, ms, stages)
-                            log.info("%s %s %dx%d K=%d: %.1f ms (%.1f fps)", preset, backend,
-                                     width, height, k, ms, 1e3 / ms)  # fmt: skip
+                            log.info("%s %s %s %dx%d K=%d: %.1f ms (%.1f fps)", preset, backend,
+                                     precision, width, height, k, ms, 1e3 / ms)  # fmt: skip
                         if len(ks) > 1:
                             hi, lo = max(ks), min(ks)
                             ratio = medians[hi] / medians[lo]
                             records.append(BenchRecord(
                                 f"predict/ratio_k{hi}_over_k{lo}", ratio, "",
-                                {**where, "backend": backend}))  # fmt: skip
+                                {**where, "backend": backend, "precision": precision}))  # fmt: skip
     finally:
         torch.set_num_threads(saved_threads)
     return records

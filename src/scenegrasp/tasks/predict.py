@@ -209,7 +209,12 @@ def _predictor(cfg: DictConfig) -> Predictor:
     if cfg.get("onnx_dir"):
         if cfg.get("scene_checkpoint"):
             raise InputError("give scene_checkpoint or onnx_dir, not both")
-        return Predictor.from_onnx(str(cfg.onnx_dir), **settings)
+        return Predictor.from_onnx(
+            str(cfg.onnx_dir),
+            runtime=str(cfg.get("runtime") or "onnxruntime"),
+            precision=str(cfg.get("precision") or "fp32"),
+            **settings,
+        )
     if not cfg.get("scene_checkpoint"):
         raise InputError("scene_checkpoint=<stage-2 .ckpt> (or onnx_dir=<export>) is required")
     scene = _need_file(cfg.scene_checkpoint, "scene_checkpoint")

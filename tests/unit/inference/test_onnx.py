@@ -236,8 +236,10 @@ def test_bench_predict_reports_every_combination(tmp_path):
                                            "repeats=1", "warmup=0", "threads=1"],
                          output_dir=tmp_path)  # fmt: skip
     records = run_bench_predict(cfg)
-    fps = {(r.settings["backend"], r.settings["k"]) for r in records if r.name == "predict/fps"}
-    assert fps == {(b, k) for b in ("torch", "onnxruntime") for k in (1, 3)}
+    fps = {(r.settings["backend"], r.settings["precision"], r.settings["k"])
+           for r in records if r.name == "predict/fps"}  # fmt: skip
+    graphs = {(b, p) for b in ("onnxruntime", "openvino") for p in ("fp32", "int8")}
+    assert fps == {(b, p, k) for b, p in {("torch", "fp32"), *graphs} for k in (1, 3)}
     names = {r.name for r in records}
     assert {"stage/network_ms", "stage/decode_ms", "stage/peaks_ms", "stage/transforms_ms",
             "predict/ratio_k3_over_k1", "network/gflop", "machine/matmul_gflops"} <= names  # fmt: skip
