@@ -16,6 +16,8 @@ __all__ = ["Detections", "centre_suppression", "detection_classes", "find_peaks"
 
 #: Raster indices above this are not exact in float32: the tie-break pool switches to float64.
 _FLOAT32_EXACT = 2**24
+#: Up to this many candidates the plateau tie-break compares them pairwise (else a window pass).
+_PAIRWISE_CANDIDATES = 1024
 
 
 @dataclass
@@ -85,17 +87,33 @@ def find_peaks(
         raise ValueError(f"max_peaks must be a non-negative int, got {max_peaks!r}")
     d = int(min_distance)
     height, width = heatmap.shape
-    h = heatmap[None, None]
+    empty = torch.zeros(0, 2, dtype=torch.long, device=heatmap.device)
+    above = heatmap >= threshold
+    if max_peaks == 0 or not bool(above.any()):
+        return empty
+    # Only pixels >= threshold can be peaks, and only values >= threshold (or NaN) can beat
+    # them: the window maxima are taken over the box around those pixels, the rest at -inf.
+    rows, cols = above.any(dim=1).nonzero().squeeze(1), above.any(dim=0).nonzero().squeeze(1)
+    v0, v1 = max(int(rows[0]) - d, 0), min(int(rows[-1]) + d + 1, height)
+    u0, u1 = max(int(cols[0]) - d, 0), min(int(cols[-1]) + d + 1, width)
+    box = heatmap[v0:v1, u0:u1]
+    h = torch.where(box < threshold, float("-inf"), box)[None, None]  # NaN stays NaN
     candidate = (h == _window_max(h, d)) & (h >= threshold)
-    index_dtype = torch.float32 if height * width <= _FLOAT32_EXACT else torch.float64
-    index = torch.arange(height * width, device=heatmap.device, dtype=index_dtype)
-    key = torch.where(candidate, -index.reshape(h.shape), float("-inf"))
-    first = candidate & (key == _window_max(key, d))
-    flat = first.flatten().nonzero().squeeze(1)
-    values = heatmap.flatten()[flat]
+    vu = candidate[0, 0].nonzero()  # raster order
+    if len(vu) <= _PAIRWISE_CANDIDATES:
+        # one peak per plateau: a candidate with an earlier candidate in its window is not one
+        cheb = (vu[:, None, :] - vu[None, :, :]).abs().amax(dim=-1)
+        earlier = torch.ones(len(vu), len(vu), dtype=torch.bool, device=vu.device).tril(-1)
+        vu = vu[~((cheb <= d) & earlier).any(dim=1)]
+    else:
+        bw = u1 - u0
+        index_dtype = torch.float32 if (v1 - v0) * bw <= _FLOAT32_EXACT else torch.float64
+        index = torch.arange(h.numel(), device=heatmap.device, dtype=index_dtype)
+        key = torch.where(candidate, -index.reshape(h.shape), float("-inf"))
+        vu = (candidate & (key == _window_max(key, d)))[0, 0].nonzero()
+    values = box[vu[:, 0], vu[:, 1]]
     order = torch.sort(values, descending=True, stable=True).indices[: int(max_peaks)]
-    chosen = flat[order]
-    return torch.stack((chosen // width, chosen % width), dim=1)
+    return vu[order] + torch.tensor([v0, u0], device=vu.device)
 
 
 def _window_max(x: Tensor, d: int) -> Tensor:

@@ -122,8 +122,11 @@ def quantize_scene_net(
     *,
     method: str = "minmax",
     keep_heads_fp32: bool = True,
+    activations: str = "uint8",
 ) -> dict[str, Any]:
     """Write the int8 QDQ copy of the fp32 graph ``source`` to ``target`` (atomically).
+
+    ``activations``: ``uint8`` (asymmetric) or ``int8`` (symmetric ranges).
 
     Returns the settings to record beside it (method, frames, the fp32 nodes).
     """
@@ -142,6 +145,9 @@ def quantize_scene_net(
         raise QuantizeError(
             f"unknown calibration method {method!r}; choose from {CALIBRATION_METHODS}"
         )
+    activation_types = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
+    if activations not in activation_types:
+        raise QuantizeError(f"activations must be uint8 or int8, got {activations!r}")
     frames = list(frames)
     if not frames:
         raise QuantizeError("no calibration frames")
@@ -157,7 +163,7 @@ def quantize_scene_net(
         try:
             quantize_static(
                 str(pre), str(staged), _Reader(frames),
-                quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8,
+                quant_format=QuantFormat.QDQ, activation_type=activation_types[activations],
                 weight_type=QuantType.QInt8, per_channel=True, calibrate_method=methods[method],
                 nodes_to_exclude=excluded,
             )  # fmt: skip
@@ -167,4 +173,4 @@ def quantize_scene_net(
     log.info("quantised %s -> %s (%d calibration frames, %s; fp32 heads: %s)", source, target,
              len(frames), method, ", ".join(excluded) or "none")  # fmt: skip
     return {"method": method, "calibration_frames": len(frames), "fp32_nodes": excluded,
-            "weights": "int8 per channel", "activations": "uint8"}  # fmt: skip
+            "weights": "int8 per channel", "activations": activations}  # fmt: skip

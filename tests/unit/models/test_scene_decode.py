@@ -99,8 +99,12 @@ def _window_max_np(heat: np.ndarray, d: int) -> np.ndarray:
     return out
 
 
+@pytest.mark.parametrize("pairwise_limit", [1024, 0])  # candidates compared pairwise, or not
 @pytest.mark.parametrize(("seed", "d"), [(0, 1), (1, 3), (2, 5)])
-def test_peaks_match_a_brute_force_reference(seed, d):
+def test_peaks_match_a_brute_force_reference(seed, d, pairwise_limit, monkeypatch):
+    import scenegrasp.encoding.peaks as peaks_module
+
+    monkeypatch.setattr(peaks_module, "_PAIRWISE_CANDIDATES", pairwise_limit)
     gen = torch.Generator().manual_seed(seed)
     heat = torch.rand(24, 40, generator=gen)
     heat = torch.round(heat * 8) / 8  # many ties and plateaus

@@ -239,12 +239,19 @@ def to_camera(
     approach = _rotate(rotation, decoded.approach)
     baseline = _rotate(rotation, decoded.baseline)
     width = decoded.width
-    poses = grasp_pose(points, approach, baseline, width, d0)  # (K, N, 4, 4)
     success = decoded.grasp_prob
     keep = success > gs_threshold
     ranked = torch.where(keep, success, torch.full_like(success, float("-inf")))
     order = torch.sort(ranked, dim=1, descending=True, stable=True).indices
-    counts = keep.sum(dim=1).tolist()
+    counts_tensor = keep.sum(dim=1)
+    counts = counts_tensor.tolist()
+    # poses of the kept grasps only (all K objects in one call), object by object, best first
+    rows = torch.arange(k, device=order.device).repeat_interleave(counts_tensor)
+    cols = order[
+        torch.arange(order.shape[1], device=order.device)[None, :] < counts_tensor[:, None]
+    ]
+    kept_poses = grasp_pose(points[rows, cols], approach[rows, cols], baseline[rows, cols],
+                            width[rows, cols], d0).split(counts)  # fmt: skip
     size = scale[:, None] * (canonical.amax(dim=1) - canonical.amin(dim=1))
     objects = []
     for i in range(k):
@@ -262,7 +269,7 @@ def to_camera(
                 points_canonical=canonical[i],
                 size=size[i],
                 point_grasp_success=success[i],
-                grasp_poses=poses[i, idx],
+                grasp_poses=kept_poses[i],
                 grasp_success=success[i, idx],
                 grasp_width=width[i, idx],
                 grasp_contacts=points[i, idx],
