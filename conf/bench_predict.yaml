@@ -23,6 +23,7 @@ ks: [1, 10]                        # objects per frame (planted)
 repeats: 10                        # medians over this many predict() calls
 warmup: 2
 threads: null                      # torch and onnxruntime intra-op threads; null: all cores
+stream: true                       # also the streaming loop (onnxruntime / openvino, 1 + 1 threads)
 channels_last: true                # torch network in channels-last memory format
 n_points: 1024                     # N of the random stage-1 decoder (experiment=stage1_cpu's)
 shape_checkpoint: null             # a trained stage-1 model instead (its N)

@@ -55,6 +55,8 @@ def test_plan_orders_the_steps_and_wires_outputs(tmp_path):
     assert f"data.embeddings_path={out / 'embeddings.npz'}" in stage2
     assert f"scene_checkpoint={out / 'stage2' / 'checkpoints' / 'best.ckpt'}" in by_name["predict"]
     assert f"predictions={out / 'predict_test' / 'predictions.npz'}" in by_name["eval"]
+    # the export is judged by Table I on the test split, on every runtime beside torch
+    assert {f"check.root={scenes}", "check.split=test"} <= set(by_name["onnx"])
 
 
 def test_unknown_step_names_are_config_errors(tmp_path):
@@ -120,7 +122,8 @@ def test_the_whole_pipeline_on_tiny_data(tiny_object_set, tmp_path):
     # the frame keeps every grasp with its score, so each object shows its best ones
     frame = json.loads((out / "frame" / "predictions.json").read_text())
     assert all(o["n_grasps"] > 0 for o in frame["objects"])
-    assert "IoU50" in (out / "summary.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "IoU50" in summary and "| openvino/fp32 |" in summary
     # a second run skips every finished step
     again = run_pipeline(cfg)
     assert all(info.get("skipped") for name, info in again["steps"].items() if name != "scenes")
@@ -148,3 +151,15 @@ def test_summary_floors_read_the_eval_and_stage1_metrics(tmp_path):
     # a missing eval is shown as not met, not as a crash
     (tmp_path / "eval" / "metrics.json").unlink()
     assert all(line.endswith("| no |") for line in _floor_lines(tmp_path)[5:8])
+
+
+def test_summary_shows_the_export_check_per_runtime(tmp_path):
+    from scenegrasp.tasks.pipeline import _export_lines
+
+    assert _export_lines(tmp_path / "missing.json") == []
+    row = {"iou25": 30.0, "iou50": 4.0, "10deg5cm": 20.0, "10deg10cm": 40.0, "frames": 60.0}
+    (tmp_path / "export.json").write_text(json.dumps(
+        {"table1": {"split": "test", "results": {"torch": row, "openvino/fp32": row}}}))  # fmt: skip
+    lines = _export_lines(tmp_path / "export.json")
+    assert "(test split, 60 frames)" in lines[1]
+    assert "| openvino/fp32 | 30.0 | 4.0 | 20.0 | 40.0 |" in lines

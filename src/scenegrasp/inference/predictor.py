@@ -374,6 +374,18 @@ class Predictor:
         lap("prepare")
         outputs = self.network_outputs(prepared)
         lap("network")
+        return self.objects_from_outputs(prepared, outputs, lap)
+
+    def objects_from_outputs(
+        self,
+        prepared: PreparedInput,
+        outputs: Mapping[str, Tensor],
+        lap: Callable[[str], None] | None = None,
+    ) -> list[InferenceObject]:
+        """The second half of :meth:`predict`: the objects of a prepared image's network maps
+        (peaks, decoding, transforms, refinement, grasp filter), best score first. ``lap``:
+        the stage clock of :meth:`predict` (``None``: untimed)."""
+        lap = lap or _stage_clock(None)
         with torch.inference_mode():
             decoded = decode_scene(
                 outputs,

@@ -13,6 +13,11 @@ and ``openvino`` (both on the exported ONNX graphs, :mod:`~scenegrasp.inference.
 The graph runtimes run each of ``precisions``: ``fp32``, and ``int8``, the scene network
 quantised by :mod:`~scenegrasp.inference.quantize` (the decoder stays fp32).
 
+**Streaming.** With ``stream``, each onnxruntime / OpenVINO variant also runs the camera
+loop of :mod:`~scenegrasp.inference.streaming` on one-thread sessions (the network half and
+the decoding half of consecutive frames overlapped, one core each): ``stream/fps`` is its
+throughput and ``stream/latency_ms_median`` the time from taking a frame to its objects.
+
 **Weights, K and accuracy.** The cost of a forward pass does not depend on the weights, so the
 networks are randomly initialised and int8 is calibrated on synthetic frames, unless
 ``export_dir`` names a ``scenegrasp export`` folder: then its graphs are timed, torch runs the
@@ -34,12 +39,13 @@ An image size not divisible by 32 (e.g. 320 x 240) is zero-padded to the next mu
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import statistics
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -233,17 +239,20 @@ def _graphs(cfg: DictConfig, net: Any, ae: Any, folder: Path, size: tuple[int, i
     return files
 
 
-def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, preset: str,
-              size: tuple[int, int]) -> dict[tuple[str, str], tuple[Any, Any]]:  # fmt: skip
-    """(backend, precision) -> (scene network, decoder) for the predictor."""
+def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int,
+              graphs: Callable[[], dict[str, Path]], graph_only: bool = False
+              ) -> dict[tuple[str, str], tuple[Any, Any]]:  # fmt: skip
+    """(backend, precision) -> (scene network, decoder) for the predictor (``graph_only``: the
+    onnxruntime / OpenVINO ones only); ``graphs()`` gives the ONNX files."""
     result: dict[tuple[str, str], tuple[Any, Any]] = {}
     unknown = sorted({str(b) for b in cfg.backends} - set(BACKENDS))
     bad_precisions = sorted({str(p) for p in cfg.precisions} - set(PRECISIONS))
     if unknown or bad_precisions:
         raise ConfigError(f"backends from {BACKENDS} and precisions from {PRECISIONS}, got "
                           f"unknown {unknown + bad_precisions}")  # fmt: skip
-    graphs: dict[str, Path] = {}
     for backend in cfg.backends:
+        if backend in ("torch", "torch_compile") and graph_only:
+            continue
         if backend == "torch":
             result[("torch", "fp32")] = (net, ae)
         elif backend == "torch_compile":
@@ -255,12 +264,12 @@ def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int, tmp: Path, prese
                 OnnxShapeDecoder,
             )
 
-            graphs = graphs or _graphs(cfg, net, ae, tmp / preset, size)
+            files = graphs()
             info = DecoderInfo(int(ae.config.embedding_dim), float(ae.decoder.max_width))
             prior = net.scale_prior.tolist() if net.uses_scale_prior else None
-            decoder = OnnxShapeDecoder(graphs["decoder"], info, threads, backend)
+            decoder = OnnxShapeDecoder(files["decoder"], info, threads, backend)
             for precision in cfg.precisions:
-                scene = OnnxSceneNet(graphs[precision], net.config, threads, prior, backend)
+                scene = OnnxSceneNet(files[precision], net.config, threads, prior, backend)
                 result[(backend, str(precision))] = (scene, decoder)
     return result
 
@@ -333,7 +342,11 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
         with tempfile.TemporaryDirectory(prefix="bench_predict_") as tmp:
             for preset in presets:
                 net = _scene_net(cfg, preset)
-                backends = _backends(cfg, net, ae, threads, Path(tmp), preset, sizes[0])
+                graphs = _once(
+                    functools.partial(_graphs, cfg, net, ae, Path(tmp) / preset, sizes[0])
+                )
+                backends = _backends(cfg, net, ae, threads, graphs)
+                streamed = _backends(cfg, net, ae, 1, graphs, True) if cfg.stream else {}
                 if cfg.get("export_dir"):
                     records += _accuracy_records(cfg, {**base, "preset": preset})
                 for height, width in sizes:
@@ -358,6 +371,10 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
                             records += _records(at, ms, stages)
                             log.info("%s %s %s %dx%d K=%d: %.1f ms (%.1f fps)", preset, backend,
                                      precision, width, height, k, ms, 1e3 / ms)  # fmt: skip
+                            if (backend, precision) in streamed:
+                                one_thread = streamed[(backend, precision)]
+                                records += _stream_records(one_thread, frame, k, max(ks),
+                                                           repeats, warmup, at)  # fmt: skip
                         if len(ks) > 1:
                             hi, lo = max(ks), min(ks)
                             ratio = medians[hi] / medians[lo]
@@ -367,6 +384,44 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
     finally:
         torch.set_num_threads(saved_threads)
     return records
+
+
+def _once(make: Callable[[], dict[str, Path]]) -> Callable[[], dict[str, Path]]:
+    """``make()`` called on first use only (the graphs are exported when a backend needs them)."""
+    made: list[dict[str, Path]] = []
+
+    def get() -> dict[str, Path]:
+        if not made:
+            made.append(make())
+        return made[0]
+
+    return get
+
+
+def _stream_records(networks: tuple[Any, Any], frame: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    k: int, max_peaks: int, repeats: int, warmup: int,
+                    at: Mapping[str, Any]) -> list[BenchRecord]:  # fmt: skip
+    """Throughput and latency of the streaming loop (one-thread sessions, the two halves of
+    the frame overlapped; :mod:`~scenegrasp.inference.streaming`) over ``warmup + 3 x repeats``
+    frames."""
+    from scenegrasp.inference.streaming import StreamingPredictor
+
+    scene_net, decoder = networks
+    predictor = Predictor(PlantedPeaks(scene_net, k), decoder, max_peaks=max_peaks,
+                          centre_nms=0.0)  # fmt: skip
+    n = warmup + 3 * repeats
+    latencies, finished = [], []
+    for result in StreamingPredictor(predictor).run(frame for _ in range(n)):
+        if len(result.objects) != k:
+            raise RuntimeError(f"planted {k} objects but the stream returned {len(result.objects)}")
+        latencies.append(result.latency_s)
+        finished.append(time.perf_counter())
+    span = finished[-1] - finished[warmup]  # frames warmup+1 .. n-1 finished in this time
+    fps = (n - 1 - warmup) / span if span > 0 else float("nan")
+    latency = 1e3 * statistics.median(latencies[warmup:])
+    log.info("  streamed (1 + 1 threads): %.1f fps, latency %.1f ms", fps, latency)
+    return [BenchRecord("stream/fps", fps, "fps", dict(at)),
+            BenchRecord("stream/latency_ms_median", latency, "ms", dict(at))]  # fmt: skip
 
 
 def _records(

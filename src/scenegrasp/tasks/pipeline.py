@@ -135,7 +135,8 @@ def plan_steps(cfg: DictConfig) -> list[Step]:
     ]  # fmt: skip
     if cfg.export_onnx:
         steps.append(step("onnx", out / "onnx" / "export.json", lambda: [
-            "export", f"scene_checkpoint={_best(stage2)}", f"out_dir={out / 'onnx'}"]))  # fmt: skip
+            "export", f"scene_checkpoint={_best(stage2)}", f"out_dir={out / 'onnx'}",
+            f"check.root={scenes_root}", f"check.split={split}"]))  # fmt: skip
     return [s for s in steps if s.name not in skip]
 
 
@@ -199,6 +200,20 @@ def _floor_lines(out: Path) -> list[str]:
     return lines
 
 
+def _export_lines(manifest_path: Path) -> list[str]:
+    """Table I of the exported predictor on each runtime beside torch (the export's check)."""
+    check = (_read_json(manifest_path) or {}).get("table1")
+    if not check:
+        return []
+    lines = ["", f"## The exported predictor on each runtime ({check['split']} split, "
+             f"{int(next(iter(check['results'].values()))['frames'])} frames)", "",
+             "| runtime / precision | IoU25 | IoU50 | 10deg5cm | 10deg10cm |", "|---|---|---|---|---|"]  # fmt: skip
+    for name, row in check["results"].items():
+        lines.append(f"| {name} | {row['iou25']:.1f} | {row['iou50']:.1f} | "
+                     f"{row['10deg5cm']:.1f} | {row['10deg10cm']:.1f} |")  # fmt: skip
+    return lines
+
+
 def _summary(cfg: DictConfig, record: dict[str, Any]) -> str:
     out = Path(str(cfg.out_dir))
     lines = ["# scenegrasp pipeline", "",
@@ -209,6 +224,7 @@ def _summary(cfg: DictConfig, record: dict[str, Any]) -> str:
         seconds = "skipped" if info.get("skipped") else f"{info['seconds']:.0f}"
         lines.append(f"| {name} | {seconds} | `scenegrasp {' '.join(info['args'])}` |")
     lines += _floor_lines(out)
+    lines += _export_lines(out / "onnx" / "export.json")
     tables = out / "eval" / "tables.md"
     if tables.is_file():
         lines += ["", tables.read_text().strip()]

@@ -240,6 +240,9 @@ def test_bench_predict_reports_every_combination(tmp_path):
            for r in records if r.name == "predict/fps"}  # fmt: skip
     graphs = {(b, p) for b in ("onnxruntime", "openvino") for p in ("fp32", "int8")}
     assert fps == {(b, p, k) for b, p in {("torch", "fp32"), *graphs} for k in (1, 3)}
+    streamed = {(r.settings["backend"], r.settings["precision"], r.settings["k"])
+                for r in records if r.name == "stream/fps"}  # fmt: skip
+    assert streamed == {(b, p, k) for b, p in graphs for k in (1, 3)}
     names = {r.name for r in records}
     assert {"stage/network_ms", "stage/decode_ms", "stage/peaks_ms", "stage/transforms_ms",
             "predict/ratio_k3_over_k1", "network/gflop", "machine/matmul_gflops"} <= names  # fmt: skip
@@ -249,3 +252,37 @@ def test_bench_predict_reports_every_combination(tmp_path):
 def test_commands_are_registered():
     names = {(c.group, c.name) for c in cli.COMMANDS}
     assert {("export", None), ("bench", "predict")} <= names
+
+
+def test_streaming_gives_the_objects_of_predict_in_order(exported):
+    from scenegrasp.inference.streaming import StreamingPredictor
+
+    _, out, _ = exported
+    predictor = Predictor.from_onnx(out, threads=1, centre_nms=0.0)
+    predictor.net = PlantedPeaks(predictor.net, 3, spacing=20)
+    frames = [synthetic_frame(H, W, seed) for seed in range(4)]
+    expected = [predictor.predict(*f) for f in frames]
+    threads = torch.get_num_threads()
+    results = list(StreamingPredictor(predictor, depth=2).run(iter(frames)))
+    assert [r.index for r in results] == [0, 1, 2, 3] and torch.get_num_threads() == threads
+    for result, want in zip(results, expected, strict=True):
+        assert result.latency_s > 0 and len(result.objects) == len(want) == 3
+        for a, b in zip(result.objects, want, strict=True):
+            assert np.allclose(a.translation, b.translation) and np.allclose(a.points, b.points)
+
+
+def test_streaming_raises_a_frame_error_and_stops_early(exported):
+    from scenegrasp.inference.streaming import StreamingPredictor
+
+    _, out, _ = exported
+    predictor = Predictor.from_onnx(out, threads=1)
+    rgb, depth, K = synthetic_frame(H, W)
+    bad = (rgb, depth * 1000.0, K)  # millimetres as metres
+    stream = StreamingPredictor(predictor).run(iter([(rgb, depth, K), bad]))
+    assert next(stream).index == 0
+    with pytest.raises(ValueError, match="depth"):
+        next(stream)
+    endless = StreamingPredictor(predictor).run((rgb, depth, K) for _ in iter(int, 1))
+    assert next(endless).index == 0
+    endless.close()  # the network thread stops (the generator's finally joins it)
+    assert not [t for t in __import__("threading").enumerate() if t.name == "scenegrasp-network"]
