@@ -30,7 +30,7 @@ calibration:
   root: null               # the scene root to calibrate on (required for int8)
   split: train
   frames: 32
-  method: minmax           # minmax | percentile | entropy
+  method: minmax           # minmax | percentile
   keep_heads_fp32: true    # the last convolution of each output head stays fp32
 
 # Table I of every runtime x precision against torch on held-out frames (IoU50, 10deg10cm)

@@ -34,7 +34,6 @@ VARIANTS = (
     ("minmax_u8_32_heads_int8", "minmax", "uint8", 32, False),
     ("minmax_s8_32", "minmax", "int8", 32, True),
     ("percentile_u8_32", "percentile", "uint8", 32, True),
-    ("entropy_u8_32", "entropy", "uint8", 32, True),
     ("minmax_u8_128", "minmax", "uint8", 128, True),
 )
 

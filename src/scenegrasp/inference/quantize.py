@@ -42,7 +42,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-CALIBRATION_METHODS = ("minmax", "percentile", "entropy")
+#: onnxruntime's entropy calibration is left out: in onnxruntime 1.32 it gave exactly the minmax
+#: ranges (all 57 activation scales of the fast network equal), so naming it would mislead
+CALIBRATION_METHODS = ("minmax", "percentile")
 
 #: one network input: {"rgb": (1, 3, H, W) float32, "depth": (1, 1, H, W) float32}
 Feeds = dict[str, np.ndarray]
@@ -139,8 +141,7 @@ def quantize_scene_net(
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    methods = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
-               "entropy": CalibrationMethod.Entropy}  # fmt: skip
+    methods = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile}
     if method not in methods:
         raise QuantizeError(
             f"unknown calibration method {method!r}; choose from {CALIBRATION_METHODS}"

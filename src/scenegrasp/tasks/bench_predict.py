@@ -332,7 +332,7 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
     gflops = matmul_gflops(threads)
     base = {"threads": threads, "repeats": repeats, "warmup": warmup, "torch": torch.__version__,
             "channels_last": bool(cfg.channels_last), "matmul_gflops": round(gflops, 1),
-            **machine_settings()}  # fmt: skip
+            **_runtime_versions(), **machine_settings()}  # fmt: skip
     records: list[BenchRecord] = [
         BenchRecord("machine/matmul_gflops", gflops, "GFLOP/s", dict(base))
     ]
@@ -384,6 +384,19 @@ def run_bench_predict(cfg: DictConfig) -> list[BenchRecord]:
     finally:
         torch.set_num_threads(saved_threads)
     return records
+
+
+def _runtime_versions() -> dict[str, str]:
+    """The versions of the graph runtimes that are installed."""
+    import importlib.metadata as metadata
+
+    versions = {}
+    for package in ("onnxruntime", "openvino"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
 
 
 def _once(make: Callable[[], dict[str, Path]]) -> Callable[[], dict[str, Path]]:
