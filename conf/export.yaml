@@ -31,6 +31,7 @@ calibration:
   split: train
   frames: 32
   method: minmax           # minmax | percentile
+  activations: uint8       # uint8 (asymmetric) | int8 (symmetric)
   keep_heads_fp32: true    # the last convolution of each output head stays fp32
 
 # Table I of every runtime x precision against torch on held-out frames (IoU50, 10deg10cm)

@@ -181,3 +181,13 @@ def tiny_frame(checkpoints):
     from scenegrasp.nocs.io import read_frame
 
     return read_frame(checkpoints["frame"], allow_empty=True)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked ``openvino`` run last. After OpenVINO had run in the test process, a later
+    test that spawns object-generation workers and lets one crash
+    (``test_worker_processes_and_a_crashing_worker``) ended the whole pytest process with a
+    segmentation fault (exit 139, no Python traceback). Not reproduced with only the tests in
+    between; the generation commands run in their own processes, so the product is not
+    affected as used. Keeping OpenVINO last keeps every test in the run."""
+    items.sort(key=lambda item: item.get_closest_marker("openvino") is not None)

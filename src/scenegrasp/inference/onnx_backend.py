@@ -85,7 +85,7 @@ def scene_net_file(manifest: Mapping[str, Any], precision: str, folder: Path) ->
     if not isinstance(quantized, Mapping) or not (folder / str(quantized["scene_net"])).is_file():
         raise OnnxExportError(
             f"{folder} has no int8 scene network: export with `scenegrasp export precision=int8 "
-            "calibration_root=<scene root>`"
+            "calibration.root=<scene root>`"
         )
     return folder / str(quantized["scene_net"])
 

@@ -251,7 +251,7 @@ def _backends(cfg: DictConfig, net: Any, ae: Any, threads: int,
         raise ConfigError(f"backends from {BACKENDS} and precisions from {PRECISIONS}, got "
                           f"unknown {unknown + bad_precisions}")  # fmt: skip
     for backend in cfg.backends:
-        if backend in ("torch", "torch_compile") and graph_only:
+        if graph_only and backend not in GRAPH_BACKENDS:
             continue
         if backend == "torch":
             result[("torch", "fp32")] = (net, ae)

@@ -63,15 +63,12 @@ def _quantize(cfg: DictConfig, predictor: Predictor, out_dir: Path) -> dict[str,
     from scenegrasp.inference.quantize import calibration_frames, quantize_scene_net
 
     calibration = cfg.calibration
-    if not calibration.get("root"):
-        raise ConfigError(
-            "precision=int8 needs calibration.root=<scene root> (its training frames)"
-        )
     frames = calibration_frames(predictor, str(calibration.root), str(calibration.split),
                                 int(calibration.frames))  # fmt: skip
     settings = quantize_scene_net(out_dir / SCENE_NET_FILE, out_dir / INT8_SCENE_NET_FILE, frames,
                                   method=str(calibration.method),
-                                  keep_heads_fp32=bool(calibration.keep_heads_fp32))  # fmt: skip
+                                  keep_heads_fp32=bool(calibration.keep_heads_fp32),
+                                  activations=str(calibration.activations))  # fmt: skip
     return {"scene_net": INT8_SCENE_NET_FILE, "root": str(calibration.root),
             "split": str(calibration.split), **settings}  # fmt: skip
 
@@ -86,6 +83,10 @@ def run_export(cfg: DictConfig) -> dict[str, Any]:
     precision = str(cfg.get("precision") or "fp32")
     if precision not in ("fp32", "int8"):
         raise ConfigError(f"precision must be fp32 or int8, got {precision!r}")
+    if precision == "int8" and not cfg.calibration.get("root"):
+        raise ConfigError(
+            "precision=int8 needs calibration.root=<scene root> (its training frames)"
+        )
     runtimes = _runtimes(cfg)
     threads = int(cfg.threads) if cfg.get("threads") else None
     shape = cfg.get("shape_checkpoint")
@@ -105,13 +106,9 @@ def run_export(cfg: DictConfig) -> dict[str, Any]:
     check_root = cfg.check.get("root") or cfg.calibration.get("root")
     if precision == "int8":
         quantized = _quantize(cfg, predictor, out_dir)
-    if not check_root:
+    if not check_root:  # (int8 always has one: the calibration root)
         log.warning("no Table-I check of the export: give check.root=<scene root> (held-out "
                     "frames in check.split)")  # fmt: skip
-        if precision == "int8":
-            raise ConfigError(
-                "an int8 export is only kept after its Table-I check: give check.root"
-            )
         return manifest
     decode = predictor.decode_settings()
     predictors = {"torch": predictor,
@@ -137,6 +134,7 @@ def run_export(cfg: DictConfig) -> dict[str, Any]:
         drops = check_table1(results, "torch", max_drop)
     except Table1Error:
         manifest.pop("int8", None)
+        (out_dir / INT8_SCENE_NET_FILE).unlink(missing_ok=True)
         manifest["table1"]["drops"] = drops
         write_json_atomic(out_dir / MANIFEST_FILE, manifest)
         log.error("the int8 scene network fails the Table-I check; %s keeps its fp32 export",

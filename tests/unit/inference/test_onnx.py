@@ -231,6 +231,7 @@ def _tensors(rgb: np.ndarray, depth: np.ndarray):
     return r, torch.from_numpy(depth)[None, None]
 
 
+@pytest.mark.openvino
 def test_bench_predict_reports_every_combination(tmp_path):
     cfg = compose_config("bench_predict", ["presets=[fast]", "sizes=[[64,96]]", "ks=[1,3]",
                                            "repeats=1", "warmup=0", "threads=1"],

@@ -24,7 +24,7 @@ from scenegrasp.tasks.export import run_export
 
 pytest.importorskip("onnxruntime")
 pytest.importorskip("openvino")
-pytestmark = pytest.mark.usefixtures("clean_run_env")
+pytestmark = [pytest.mark.usefixtures("clean_run_env"), pytest.mark.openvino]
 
 H, W = 96, 128
 
@@ -160,6 +160,7 @@ def test_a_failed_int8_check_keeps_the_fp32_export(checkpoints, tmp_path, monkey
         run_export(_export_cfg(checkpoints, out, "precision=int8"))
     kept = json.loads((out / "export.json").read_text())
     assert "int8" not in kept and "onnxruntime/int8" in kept["table1"]["results"]
+    assert not (out / "scene_net_int8.onnx").exists()
     Predictor.from_onnx(out)
     with pytest.raises(OnnxExportError, match="no int8 scene network"):
         Predictor.from_onnx(out, precision="int8")
@@ -177,3 +178,12 @@ def test_a_failed_fp32_check_leaves_no_manifest(checkpoints, tmp_path, monkeypat
     with pytest.raises(Table1Error, match=r"onnxruntime/fp32 loses 3\.0 points"):
         run_export(_export_cfg(checkpoints, out))
     assert not (out / "export.json").exists()
+
+
+def test_int8_without_a_calibration_root_is_refused_before_exporting(checkpoints, tmp_path):
+    from scenegrasp.config import ConfigError
+
+    cfg = _export_cfg(checkpoints, tmp_path / "export", "precision=int8", "calibration.root=null")
+    with pytest.raises(ConfigError, match=r"calibration\.root"):
+        run_export(cfg)
+    assert not (tmp_path / "export").exists()
