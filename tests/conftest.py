@@ -8,6 +8,8 @@ category, val and test 1 each; instance ids ``<category>_<split>_<index:04d>``.
 from __future__ import annotations
 
 import logging
+import os
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -184,10 +186,30 @@ def tiny_frame(checkpoints):
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Tests marked ``openvino`` run last. After OpenVINO had run in the test process, a later
-    test that spawns object-generation workers and lets one crash
-    (``test_worker_processes_and_a_crashing_worker``) ended the whole pytest process with a
-    segmentation fault (exit 139, no Python traceback). Not reproduced with only the tests in
-    between; the generation commands run in their own processes, so the product is not
-    affected as used. Keeping OpenVINO last keeps every test in the run."""
+    """Tests marked ``openvino`` run last (see :func:`pytest_unconfigure`)."""
     items.sort(key=lambda item: item.get_closest_marker("openvino") is not None)
+
+
+_EXIT_STATUS: list[int] = []
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """End a test process that loaded OpenVINO without the interpreter's finalisation.
+
+    With OpenVINO 2026.5 loaded, this suite's process died with SIGSEGV (exit 139, no Python
+    traceback): at interpreter exit after every test had passed, or, when the OpenVINO tests
+    ran mid-suite, during a later test (the object-set job's crashing-worker test). Standalone
+    scripts (OpenVINO with the same libraries, exit after use, sessions freed by the cycle
+    collector) exit cleanly, so it is left to find; the OpenVINO tests run last and the
+    process ends here with pytest's exit status.
+    """
+    if "openvino" in sys.modules and _EXIT_STATUS:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[-1])
