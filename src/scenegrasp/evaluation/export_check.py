@@ -7,7 +7,8 @@
 
 Each predictor predicts the same frames; the predictions are scored by the evaluation engine
 (:func:`~scenegrasp.evaluation.run.evaluate_split`, pose only: Table I), as ``scenegrasp eval``
-would score them.
+would score them. The predictors are compared as given: the export's have no depth refinement
+(``scenegrasp predict`` refines by default), so the table judges the networks alone.
 """
 
 from __future__ import annotations

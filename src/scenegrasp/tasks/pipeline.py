@@ -207,6 +207,8 @@ def _export_lines(manifest_path: Path) -> list[str]:
         return []
     lines = ["", f"## The exported predictor on each runtime ({check['split']} split, "
              f"{int(next(iter(check['results'].values()))['frames'])} frames)", "",
+             "The networks alone, without `predict`'s depth refinement, so these differ from "
+             "the table below.", "",
              "| runtime / precision | IoU25 | IoU50 | 10deg5cm | 10deg10cm |", "|---|---|---|---|---|"]  # fmt: skip
     for name, row in check["results"].items():
         lines.append(f"| {name} | {row['iou25']:.1f} | {row['iou50']:.1f} | "
