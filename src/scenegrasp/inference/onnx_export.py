@@ -60,7 +60,7 @@ from scenegrasp.inference.onnx_format import (
     open_session,
 )
 from scenegrasp.models.components.shape_grasp_decoder import gram_schmidt_norms
-from scenegrasp.utils.io import write_json_atomic
+from scenegrasp.utils.io import atomic_path, write_json_atomic
 
 if TYPE_CHECKING:
     from scenegrasp.inference.predictor import Predictor
@@ -119,20 +119,15 @@ def decoder_inputs(autoencoder: Any) -> tuple[str, ...]:
 def _export(module: nn.Module, args: tuple[Tensor, ...], path: Path, inputs: Sequence[str],
             outputs: Sequence[str], dynamic: Mapping[str, Mapping[int, str]],
             opset: int) -> None:  # fmt: skip
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with warnings.catch_warnings(), torch.no_grad():
+        with atomic_path(path) as tmp, warnings.catch_warnings(), torch.no_grad():
             # shape checks inside the models become constants in the trace: expected, harmless
             warnings.simplefilter("ignore")
             torch.onnx.export(module.eval(), args, str(tmp), input_names=list(inputs),
                               output_names=list(outputs), dynamic_axes=dict(dynamic),
                               opset_version=opset, dynamo=False)  # fmt: skip
-        os.replace(tmp, path)
     except Exception as exc:
         raise ExportError(f"ONNX export to {path} failed: {exc}") from exc
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def export_scene_net(net: SceneGraspNet, path: str | os.PathLike[str], height: int = 480,

@@ -18,6 +18,7 @@ __all__ = [
     "NET_OUTPUTS",
     "SCENE_NET_FILE",
     "OnnxExportError",
+    "import_runtime",
     "net_outputs",
     "open_session",
 ]
@@ -46,17 +47,26 @@ class OnnxExportError(ScenegraspError, ValueError):
     """An export folder that cannot be used (missing files, another format version)."""
 
 
-def open_session(path: str | os.PathLike[str], threads: int | None = None) -> Any:
-    """An onnxruntime CPU ``InferenceSession`` on ``path`` (``threads``: intra-op threads;
-    ``None``: onnxruntime's default, one per core)."""
+def import_runtime(name: str, path: str | os.PathLike[str]) -> Any:
+    """The runtime module ``name`` (onnxruntime, openvino), once ``path``, the graph it is to
+    open, is known to exist; a one-line error for either problem."""
+    import importlib
+
     try:
-        import onnxruntime as ort
+        module = importlib.import_module(name)
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise OnnxExportError(
-            "onnxruntime is not installed: pip install -e '.[onnx]' (or onnxruntime)"
+            f"{name} is not installed: pip install -e '.[onnx]' (or {name})"
         ) from exc
     if not Path(path).is_file():
         raise OnnxExportError(f"ONNX graph not found: {path}")
+    return module
+
+
+def open_session(path: str | os.PathLike[str], threads: int | None = None) -> Any:
+    """An onnxruntime CPU ``InferenceSession`` on ``path`` (``threads``: intra-op threads;
+    ``None``: onnxruntime's default, one per core)."""
+    ort = import_runtime("onnxruntime", path)
     options = ort.SessionOptions()
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads is not None:

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from scenegrasp.config import ScenegraspError
+from scenegrasp.utils.io import atomic_path
 
 if TYPE_CHECKING:
     from scenegrasp.inference.predictor import Predictor
@@ -152,25 +153,19 @@ def quantize_scene_net(
     frames = list(frames)
     if not frames:
         raise QuantizeError("no calibration frames")
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="scenegrasp_quantize_") as tmp:
         # BatchNorm folded into the convolutions, shapes inferred: what the quantiser expects.
         # The exported graph has dynamic H and W, which symbolic inference cannot resolve.
         pre = Path(tmp) / "pre.onnx"
         quant_pre_process(str(source), str(pre), skip_symbolic_shape=True)
         excluded = head_convolutions(onnx.load(str(pre))) if keep_heads_fp32 else []
-        staged = target.with_name(f".{target.name}.{os.getpid()}.tmp")  # same filesystem
-        try:
+        with atomic_path(target) as staged:  # beside the target, renamed when written
             quantize_static(
                 str(pre), str(staged), _Reader(frames),
                 quant_format=QuantFormat.QDQ, activation_type=activation_types[activations],
                 weight_type=QuantType.QInt8, per_channel=True, calibrate_method=methods[method],
                 nodes_to_exclude=excluded,
             )  # fmt: skip
-            os.replace(staged, target)
-        finally:
-            staged.unlink(missing_ok=True)
     log.info("quantised %s -> %s (%d calibration frames, %s; fp32 heads: %s)", source, target,
              len(frames), method, ", ".join(excluded) or "none")  # fmt: skip
     return {"method": method, "calibration_frames": len(frames), "fp32_nodes": excluded,

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from scenegrasp.inference.onnx_format import OnnxExportError, open_session
+from scenegrasp.inference.onnx_format import OnnxExportError, import_runtime, open_session
 
 __all__ = ["RUNTIMES", "GraphSession", "OpenVinoSession", "OrtSession", "open_graph"]
 
@@ -50,14 +49,7 @@ class OpenVinoSession:
     """
 
     def __init__(self, path: str | os.PathLike[str], threads: int | None = None) -> None:
-        try:
-            import openvino as ov
-        except ImportError as exc:  # pragma: no cover - depends on the install
-            raise OnnxExportError(
-                "openvino is not installed: pip install -e '.[onnx]' (or openvino)"
-            ) from exc
-        if not Path(path).is_file():
-            raise OnnxExportError(f"ONNX graph not found: {path}")
+        ov = import_runtime("openvino", path)
         settings: dict[str, Any] = {
             "PERFORMANCE_HINT": "LATENCY",
             "INFERENCE_PRECISION_HINT": "f32",

@@ -101,7 +101,7 @@ def test_int8_graph_is_quantised_keeps_its_heads_and_stays_close(fp32_graph, tmp
         for name, a, b in zip(names, reference, got, strict=True):
             corr = np.corrcoef(a.ravel(), b.ravel())[0, 1]
             assert corr > 0.95, (runtime, name, corr)
-    assert not list(tmp_path.glob(".*.tmp"))
+    assert [p.name for p in tmp_path.iterdir()] == ["int8.onnx"]  # no temp file left
 
 
 def test_quantisation_refuses_bad_settings(fp32_graph, tmp_path):
