@@ -44,7 +44,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: onnxruntime's entropy calibration is left out: in onnxruntime 1.32 it gave exactly the minmax
-#: ranges (all 57 activation scales of the fast network equal), so naming it would mislead
+#: ranges (all 57 activation scales of the fast network equal: ``python
+#: experiments/int8_side_checks.py calibration``), so naming it would mislead
 CALIBRATION_METHODS = ("minmax", "percentile")
 
 #: one network input: {"rgb": (1, 3, H, W) float32, "depth": (1, 1, H, W) float32}

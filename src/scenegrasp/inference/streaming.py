@@ -15,7 +15,8 @@ decoder, transforms, refinement and grasp filter:
 (``threads=1``); torch's own intra-op threads are set to 1 for the loop. The throughput is then
 bound by the slower half instead of the sum of both; each frame's latency is about the sum,
 plus the wait in the queue. ``pin_cores`` pins each thread to its own core (Linux); measured
-here it was slower than leaving the placement to the scheduler, so it is off by default.
+here it was slower than leaving the placement to the scheduler (``python
+experiments/int8_side_checks.py pinning``), so it is off by default.
 """
 
 from __future__ import annotations
